@@ -1,0 +1,12 @@
+//! Skeleton Pianist engine: MIDI and beats in, a 30 fps upper-body pianist skeleton out.
+//!
+//! The method is Li, Maezawa and Duan, "Skeleton plays piano" (ISMIR 2018): a piano-roll CNN
+//! and a metric CNN feed a two-layer LSTM that predicts 8 joints per video frame. This crate
+//! knows nothing of plugins: the plugin and the `pianist` command line both drive it.
+
+pub mod metric;
+pub mod notes;
+pub mod skeleton;
+pub mod frames;
+pub mod motion;
+pub mod procedural;

@@ -1,0 +1,1 @@
+//! Cross-crate and host tests live in `tests/tests/`.
