@@ -59,6 +59,9 @@ pub struct FrameInput {
     pub metric: MetricClass,
     /// Sustain pedal down during the frame.
     pub sustain: bool,
+    /// Keys of `keys_down` played by the left hand (the optional hand hint; the others are
+    /// the right hand's).
+    pub left_hand: KeySet,
 }
 
 impl Default for FrameInput {
@@ -68,6 +71,7 @@ impl Default for FrameInput {
             onset_velocity: [0; 128],
             metric: MetricClass::NoBeat,
             sustain: false,
+            left_hand: KeySet::default(),
         }
     }
 }

@@ -5,8 +5,16 @@
 //! knows nothing of plugins: the plugin and the `pianist` command line both drive it.
 
 pub mod metric;
+pub mod model;
+pub mod model_file;
 pub mod notes;
 pub mod skeleton;
+pub mod smooth;
+pub mod train;
+pub mod chainer;
+pub mod compose;
 pub mod frames;
+pub mod generate;
 pub mod motion;
 pub mod procedural;
+pub mod window;

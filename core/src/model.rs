@@ -1,0 +1,385 @@
+//! The network of the paper (burn): a piano-roll CNN and a metric CNN feed two stacked LSTMs
+//! and a linear layer that outputs 8 joints x (x, y) per frame.
+//!
+//! Two forward paths compute the same numbers: [`PianistNet::forward_sequence`] runs batches
+//! of frame sequences (training, offline generation) and [`PianistNet::step`] one frame with
+//! the LSTM state carried between calls (live).
+
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{
+    BatchNorm, BatchNormConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig, Lstm,
+    LstmConfig, LstmState,
+};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::skeleton::POSE_VALUES;
+use crate::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
+
+/// The device tensors run on: burn's Flex CPU backend with the `flex` feature, else NdArray.
+pub fn default_device() -> Device {
+    #[cfg(feature = "flex")]
+    {
+        Device::flex()
+    }
+    #[cfg(not(feature = "flex"))]
+    {
+        #[allow(deprecated)] // NdArray is the backend this project was asked to default to.
+        Device::ndarray()
+    }
+}
+
+/// Shape of the network; the default is the authors' published network plus the paper's
+/// metric branch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ModelConfig {
+    /// Piano-roll input channels (1 = key down; 2 adds a hand hint channel).
+    pub roll_channels: usize,
+    /// Channels of the first piano-roll convolution (5x5).
+    pub conv1_channels: usize,
+    /// Channels of the second piano-roll convolution (5x5).
+    pub conv2_channels: usize,
+    /// Kernel and stride of the first max pool (pitch, time), ceil mode.
+    pub pool1: [usize; 2],
+    /// Kernel and stride of the second max pool (pitch, time), ceil mode.
+    pub pool2: [usize; 2],
+    /// BatchNorm after each piano-roll convolution.
+    pub batch_norm: bool,
+    /// Size of the piano-roll feature.
+    pub roll_features: usize,
+    /// The metric branch; off = the paper's "phi_c fixed to 0" (the LSTM sees only the roll).
+    pub metric_branch: bool,
+    /// Channels of the metric convolution (3x5).
+    pub metric_channels: usize,
+    /// Size of the metric feature.
+    pub metric_features: usize,
+    /// Hidden size of the first LSTM.
+    pub lstm1_hidden: usize,
+    /// Hidden size of the second LSTM.
+    pub lstm2_hidden: usize,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            roll_channels: 1,
+            conv1_channels: 10,
+            conv2_channels: 20,
+            pool1: [3, 2],
+            pool2: [2, 2],
+            batch_norm: true,
+            roll_features: 50,
+            metric_branch: true,
+            metric_channels: 5,
+            metric_features: 10,
+            lstm1_hidden: 128,
+            lstm2_hidden: 50,
+        }
+    }
+}
+
+/// Output length of a ceil-mode pool over `len` (a window must start inside the input).
+fn ceil_pool_len(len: usize, kernel: usize) -> usize {
+    if len < kernel {
+        return 1;
+    }
+    let out = (len - kernel).div_ceil(kernel) + 1;
+    if (out - 1) * kernel >= len {
+        out - 1
+    } else {
+        out
+    }
+}
+
+impl ModelConfig {
+    /// Size of the flattened piano-roll feature map (4560 for the default).
+    pub fn roll_flat_len(&self) -> usize {
+        let (h, w) = (PITCHES - 4, WINDOW_FRAMES - 4);
+        let (h, w) = (ceil_pool_len(h, self.pool1[0]), ceil_pool_len(w, self.pool1[1]));
+        let (h, w) = (h - 4, w - 4);
+        let (h, w) = (ceil_pool_len(h, self.pool2[0]), ceil_pool_len(w, self.pool2[1]));
+        self.conv2_channels * h * w
+    }
+
+    /// Size of the flattened metric feature map (140 for the default).
+    pub fn metric_flat_len(&self) -> usize {
+        self.metric_channels * ((WINDOW_FRAMES - 4) / 2)
+    }
+
+    /// Size of the LSTM input.
+    pub fn lstm_input(&self) -> usize {
+        self.roll_features + if self.metric_branch { self.metric_features } else { 0 }
+    }
+
+    /// Checks the sizes make a network.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            self.roll_channels,
+            self.conv1_channels,
+            self.conv2_channels,
+            self.pool1[0],
+            self.pool1[1],
+            self.pool2[0],
+            self.pool2[1],
+            self.roll_features,
+            self.lstm1_hidden,
+            self.lstm2_hidden,
+        ];
+        if positive.contains(&0) || (self.metric_branch && (self.metric_channels == 0 || self.metric_features == 0)) {
+            return Err("every layer size must be positive".into());
+        }
+        if self.roll_channels > 4 || self.pool1.iter().chain(&self.pool2).any(|&p| p > 8) {
+            return Err("roll channels above 4 or pools above 8 are not supported".into());
+        }
+        let h = ceil_pool_len(PITCHES - 4, self.pool1[0]);
+        let w = ceil_pool_len(WINDOW_FRAMES - 4, self.pool1[1]);
+        if h < 5 || w < 5 {
+            return Err("the first pool leaves too little for the second 5x5 convolution".into());
+        }
+        Ok(())
+    }
+
+    /// A network with freshly initialized weights.
+    pub fn init(&self, device: &Device) -> PianistNet {
+        let conv = |i, o, k: [usize; 2]| Conv2dConfig::new([i, o], k).init(device);
+        let bn = |c| BatchNormConfig::new(c).with_epsilon(2e-5).init(device);
+        let pool = |k: [usize; 2]| MaxPool2dConfig::new(k).with_ceil_mode(true).init();
+        let lstm = |i, h| LstmConfig::new(i, h, true).init(device);
+        PianistNet {
+            conv1: conv(self.roll_channels, self.conv1_channels, [5, 5]),
+            bn1: self.batch_norm.then(|| bn(self.conv1_channels)),
+            pool1: pool(self.pool1),
+            conv2: conv(self.conv1_channels, self.conv2_channels, [5, 5]),
+            bn2: self.batch_norm.then(|| bn(self.conv2_channels)),
+            pool2: pool(self.pool2),
+            roll_fc: LinearConfig::new(self.roll_flat_len(), self.roll_features).init(device),
+            metric_conv: self.metric_branch.then(|| conv(1, self.metric_channels, [3, 5])),
+            metric_pool: MaxPool2dConfig::new([1, 2]).init(),
+            metric_fc: self
+                .metric_branch
+                .then(|| LinearConfig::new(self.metric_flat_len(), self.metric_features).init(device)),
+            lstm1: lstm(self.lstm_input(), self.lstm1_hidden),
+            lstm2: lstm(self.lstm1_hidden, self.lstm2_hidden),
+            out: LinearConfig::new(self.lstm2_hidden, POSE_VALUES).init(device),
+            activation: LeakyReluConfig::new().with_negative_slope(0.2).init(),
+            batch_norm_per_window: false,
+        }
+    }
+}
+
+/// The paper's network.
+#[derive(Module, Debug)]
+pub struct PianistNet {
+    /// Piano roll: 5x5 convolution.
+    pub conv1: Conv2d,
+    /// BatchNorm after `conv1`.
+    pub bn1: Option<BatchNorm>,
+    /// Ceil-mode max pool after `conv1`.
+    pub pool1: MaxPool2d,
+    /// Piano roll: second 5x5 convolution.
+    pub conv2: Conv2d,
+    /// BatchNorm after `conv2`.
+    pub bn2: Option<BatchNorm>,
+    /// Ceil-mode max pool after `conv2`.
+    pub pool2: MaxPool2d,
+    /// Flattened roll map to the roll feature.
+    pub roll_fc: Linear,
+    /// Metric: 3x5 convolution.
+    pub metric_conv: Option<Conv2d>,
+    /// Metric: (1, 2) max pool.
+    pub metric_pool: MaxPool2d,
+    /// Flattened metric map to the metric feature.
+    pub metric_fc: Option<Linear>,
+    /// First LSTM.
+    pub lstm1: Lstm,
+    /// Second LSTM.
+    pub lstm2: Lstm,
+    /// LSTM output to 8 joints x (x, y), interleaved.
+    pub out: Linear,
+    /// Leaky ReLU, slope 0.2.
+    pub activation: LeakyRelu,
+    /// BatchNorm on each window's own per-channel statistics instead of the running averages:
+    /// what the authors' Chainer script computes (Chainer defaults to train mode).
+    pub batch_norm_per_window: bool,
+}
+
+/// The recurrent state carried between calls.
+#[derive(Clone, Debug)]
+pub struct NetState {
+    /// State of the first LSTM, `[batch, lstm1_hidden]`.
+    pub lstm1: LstmState<2>,
+    /// State of the second LSTM, `[batch, lstm2_hidden]`.
+    pub lstm2: LstmState<2>,
+}
+
+impl NetState {
+    /// The same state cut from the autodiff graph (truncated backpropagation).
+    pub fn detach(self) -> Self {
+        let d = |s: LstmState<2>| LstmState::new(s.cell.detach(), s.hidden.detach());
+        NetState {
+            lstm1: d(self.lstm1),
+            lstm2: d(self.lstm2),
+        }
+    }
+}
+
+impl PianistNet {
+    /// Per-frame features of a batch of windows.
+    ///
+    /// `roll`: `[n, roll_channels, 128, 60]`, `metric`: `[n, 1, 3, 60]` -> `[n, lstm_input]`.
+    pub fn features(&self, roll: Tensor<4>, metric: Tensor<4>) -> Tensor<2> {
+        let x = self.conv1.forward(roll); // [n, 10, 124, 56]
+        let x = self.normalize(self.bn1.as_ref(), x);
+        let x = self.pool1.forward(self.activation.forward(x)); // [n, 10, 42, 28]
+        let x = self.conv2.forward(x); // [n, 20, 38, 24]
+        let x = self.normalize(self.bn2.as_ref(), x);
+        let x = self.pool2.forward(self.activation.forward(x)); // [n, 20, 19, 12]
+        let x: Tensor<2> = x.flatten(1, 3); // [n, 4560]
+        let roll_feature = self.activation.forward(self.roll_fc.forward(x)); // [n, 50]
+        match (&self.metric_conv, &self.metric_fc) {
+            (Some(conv), Some(fc)) => {
+                let c = self.activation.forward(conv.forward(metric)); // [n, 5, 1, 56]
+                let c = self.metric_pool.forward(c); // [n, 5, 1, 28]
+                let c = self.activation.forward(fc.forward(c.flatten::<2>(1, 3))); // [n, 10]
+                Tensor::cat(vec![roll_feature, c], 1) // [n, 60]
+            }
+            _ => roll_feature,
+        }
+    }
+
+    /// BatchNorm with running averages, or on the window's own statistics (per sample and
+    /// channel over pitch x time, biased variance) when `batch_norm_per_window` is set.
+    fn normalize(&self, bn: Option<&BatchNorm>, x: Tensor<4>) -> Tensor<4> {
+        let Some(bn) = bn else { return x };
+        if !self.batch_norm_per_window {
+            return bn.forward(x);
+        }
+        let [n, c, h, w] = x.dims();
+        let flat: Tensor<3> = x.reshape([n, c, h * w]);
+        let mean = flat.clone().mean_dim(2); // [n, c, 1]
+        let centered = flat - mean;
+        let var = centered.clone().powi_scalar(2).mean_dim(2); // [n, c, 1]
+        let normed = centered / (var + bn.epsilon).sqrt();
+        let gamma: Tensor<3> = bn.gamma.val().reshape([1, c, 1]);
+        let beta: Tensor<3> = bn.beta.val().reshape([1, c, 1]);
+        (normed * gamma + beta).reshape([n, c, h, w])
+    }
+
+    /// The recurrent part over per-frame features.
+    ///
+    /// `features`: `[batch, time, lstm_input]` -> `[batch, time, 16]` and the final state.
+    pub fn recurrent(&self, features: Tensor<3>, state: Option<NetState>) -> (Tensor<3>, NetState) {
+        let (s1, s2) = match state {
+            Some(s) => (Some(s.lstm1), Some(s.lstm2)),
+            None => (None, None),
+        };
+        let (h, s1) = self.lstm1.forward(features, s1); // [b, t, 128]
+        let (h, s2) = self.lstm2.forward(h, s2); // [b, t, 50]
+        (self.out.forward(h), NetState { lstm1: s1, lstm2: s2 }) // [b, t, 16]
+    }
+
+    /// Sequence path: `batch` sequences of `time` frames, windows in (batch, time) order.
+    ///
+    /// `roll`: `[batch * time, roll_channels, 128, 60]`, `metric`: `[batch * time, 1, 3, 60]`
+    /// -> `[batch, time, 16]` normalized coordinates, and the final state.
+    pub fn forward_sequence(
+        &self,
+        roll: Tensor<4>,
+        metric: Tensor<4>,
+        batch: usize,
+        state: Option<NetState>,
+    ) -> (Tensor<3>, NetState) {
+        let n = roll.dims()[0];
+        let features = self.features(roll, metric); // [b * t, f]
+        let f = features.dims()[1];
+        self.recurrent(features.reshape([batch, n / batch.max(1), f]), state)
+    }
+
+    /// Streaming step: one window, batch 1. `roll`: `[1, c, 128, 60]`, `metric`: `[1, 1, 3, 60]`
+    /// -> `[1, 16]` and the state for the next frame.
+    pub fn step(&self, roll: Tensor<4>, metric: Tensor<4>, state: Option<NetState>) -> (Tensor<2>, NetState) {
+        let (out, state) = self.forward_sequence(roll, metric, 1, state);
+        (out.reshape([1, POSE_VALUES]), state)
+    }
+}
+
+/// Shape helper: a host buffer of windows as a `[n, c, 128, 60]` tensor.
+pub fn roll_tensor(data: Vec<f32>, n: usize, channels: usize, device: &Device) -> Tensor<4> {
+    Tensor::from_data(TensorData::new(data, [n, channels, PITCHES, WINDOW_FRAMES]), device)
+}
+
+/// Shape helper: a host buffer of metric windows as a `[n, 1, 3, 60]` tensor.
+pub fn metric_tensor(data: Vec<f32>, n: usize, device: &Device) -> Tensor<4> {
+    Tensor::from_data(TensorData::new(data, [n, 1, METRIC_ROWS, WINDOW_FRAMES]), device)
+}
+
+/// A tensor's values on the host.
+pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::window::{METRIC_LEN, ROLL_LEN};
+
+    fn random_windows(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+        let mut s = seed;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let roll = (0..n * ROLL_LEN).map(|_| (next() < 0.05) as u8 as f32).collect();
+        let metric = (0..n * METRIC_LEN).map(|_| (next() < 0.3) as u8 as f32).collect();
+        (roll, metric)
+    }
+
+    #[test]
+    fn default_shapes_match_the_authors_network() {
+        let c = ModelConfig::default();
+        assert_eq!(c.roll_flat_len(), 4560);
+        assert_eq!(c.metric_flat_len(), 140);
+        assert_eq!(c.lstm_input(), 60);
+        assert!(c.validate().is_ok());
+        assert!(ModelConfig { pool1: [3, 16], ..c.clone() }.validate().is_err());
+        assert!(ModelConfig { lstm1_hidden: 0, ..c }.validate().is_err());
+    }
+
+    #[test]
+    fn streaming_steps_equal_the_sequence_path() {
+        let device = default_device();
+        let net = ModelConfig::default().init(&device);
+        let t = 12;
+        let (roll, metric) = random_windows(t, 7);
+        let (seq, _) = net.forward_sequence(
+            roll_tensor(roll.clone(), t, 1, &device),
+            metric_tensor(metric.clone(), t, &device),
+            1,
+            None,
+        );
+        let seq = to_vec(seq);
+        let mut state = None;
+        for i in 0..t {
+            let r = roll[i * ROLL_LEN..(i + 1) * ROLL_LEN].to_vec();
+            let m = metric[i * METRIC_LEN..(i + 1) * METRIC_LEN].to_vec();
+            let (out, s) = net.step(roll_tensor(r, 1, 1, &device), metric_tensor(m, 1, &device), state);
+            state = Some(s);
+            for (k, v) in to_vec(out).iter().enumerate() {
+                let expected = seq[i * POSE_VALUES + k];
+                assert!((v - expected).abs() < 1e-5, "frame {i} value {k}: {v} vs {expected}");
+            }
+        }
+    }
+
+    #[test]
+    fn metric_branch_off_feeds_only_the_roll() {
+        let device = default_device();
+        let config = ModelConfig { metric_branch: false, ..Default::default() };
+        let net = config.init(&device);
+        let (roll, metric) = random_windows(3, 1);
+        let f = net.features(roll_tensor(roll, 3, 1, &device), metric_tensor(metric, 3, &device));
+        assert_eq!(f.dims(), [3, 50]);
+    }
+}

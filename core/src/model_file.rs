@@ -1,0 +1,262 @@
+//! Trained models on disk and in memory: the network, its configuration, and the mapping from
+//! normalized coordinates to the image plane.
+//!
+//! A model file is a SafeTensors file (readable by any SafeTensors tool) whose metadata entry
+//! `skeleton-pianist` holds the JSON [`ModelHeader`]: format version, [`ModelConfig`],
+//! [`ImagePlane`] and how the model was trained.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::prelude::Device;
+use burn_store::{ModuleSnapshot, SafetensorsStore};
+use serde::{Deserialize, Serialize};
+
+use crate::model::{default_device, ModelConfig, PianistNet};
+use crate::skeleton::ImagePlane;
+
+/// Metadata key of the header in the SafeTensors file.
+const HEADER_KEY: &str = "skeleton-pianist";
+/// Version of the header layout this build reads and writes.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+
+/// The embedded default model (trained on procedural-performer motion, see the README).
+static EMBEDDED_DEFAULT: &[u8] = include_bytes!("../assets/default_model.safetensors");
+
+/// Everything about a model besides its weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelHeader {
+    /// Layout version ([`MODEL_FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Network shape.
+    pub config: ModelConfig,
+    /// Mapping of normalized outputs to pixels.
+    pub image_plane: ImagePlane,
+    /// Free-form description: data, epochs, final loss.
+    #[serde(default)]
+    pub description: String,
+    /// BatchNorm on each window's own statistics (what the authors' Chainer script computes).
+    #[serde(default)]
+    pub batch_norm_per_window: bool,
+}
+
+/// Why a model could not be loaded or saved.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The file could not be read.
+    #[error("{path}: cannot read model file: {source}")]
+    Io {
+        /// File that failed.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The bytes are not a model this build understands.
+    #[error("{origin}: not a Skeleton Pianist model: {reason}")]
+    Format {
+        /// File or source that failed.
+        origin: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The weights do not fit the network the header describes.
+    #[error("{origin}: model weights do not fit the network: {reason}")]
+    Shape {
+        /// File or source that failed.
+        origin: String,
+        /// Which tensors differ.
+        reason: String,
+    },
+    /// Writing the model failed.
+    #[error("{path}: cannot write model file: {reason}")]
+    Write {
+        /// File that failed.
+        path: PathBuf,
+        /// Underlying error.
+        reason: String,
+    },
+}
+
+/// A network with its header, ready to run.
+#[derive(Clone, Debug)]
+pub struct PianistModel {
+    /// The network (inference mode unless training).
+    pub net: PianistNet,
+    /// Shape, image plane and description.
+    pub header: ModelHeader,
+}
+
+impl PianistModel {
+    /// A freshly initialized model (for training).
+    pub fn new(config: ModelConfig, device: &Device) -> Self {
+        PianistModel {
+            net: config.init(device),
+            header: ModelHeader {
+                format_version: MODEL_FORMAT_VERSION,
+                config,
+                image_plane: ImagePlane::default(),
+                description: String::new(),
+                batch_norm_per_window: false,
+            },
+        }
+    }
+
+    /// The model embedded in the binary.
+    pub fn embedded_default() -> Self {
+        Self::from_bytes(EMBEDDED_DEFAULT, "embedded default model")
+            .expect("the embedded model is checked by a unit test")
+    }
+
+    /// Loads a model from a spec: `embedded`, a model file path, or `chainer:PATH`.
+    pub fn load_spec(spec: &str) -> Result<Self, ModelError> {
+        if spec == "embedded" || spec == "default" {
+            return Ok(Self::embedded_default());
+        }
+        if let Some(path) = spec.strip_prefix("chainer:") {
+            return crate::chainer::load_chainer_npz(Path::new(path));
+        }
+        Self::load(Path::new(spec))
+    }
+
+    /// Loads a model file.
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Decodes a model file's bytes; `origin` names it in errors.
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self, ModelError> {
+        let format = |reason: String| ModelError::Format {
+            origin: origin.to_owned(),
+            reason,
+        };
+        let (_, metadata) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| format(format!("not a SafeTensors file ({e})")))?;
+        let header_json = metadata
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(HEADER_KEY))
+            .ok_or_else(|| format(format!("no '{HEADER_KEY}' header in the SafeTensors metadata")))?;
+        let header: ModelHeader =
+            serde_json::from_str(header_json).map_err(|e| format(format!("bad header: {e}")))?;
+        if header.format_version != MODEL_FORMAT_VERSION {
+            return Err(format(format!(
+                "format version {} (this build reads {MODEL_FORMAT_VERSION})",
+                header.format_version
+            )));
+        }
+        header.config.validate().map_err(format)?;
+        let device = default_device();
+        let mut net = header.config.init(&device);
+        let mut store = SafetensorsStore::from_bytes(Some(bytes.to_vec())).validate(true);
+        let result = net.load_from(&mut store).map_err(|e| ModelError::Shape {
+            origin: origin.to_owned(),
+            reason: e.to_string(),
+        })?;
+        if !result.missing.is_empty() || !result.errors.is_empty() {
+            let missing: Vec<&str> = result.missing.iter().map(|m| m.0.as_str()).collect();
+            return Err(ModelError::Shape {
+                origin: origin.to_owned(),
+                reason: format!("missing {:?}, errors {:?}", missing, result.errors),
+            });
+        }
+        net.batch_norm_per_window = header.batch_norm_per_window;
+        Ok(PianistModel {
+            net: net.valid(),
+            header,
+        })
+    }
+
+    /// Encodes the model as SafeTensors bytes with the header in the metadata.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
+        let header = serde_json::to_string(&self.header).map_err(|e| e.to_string())?;
+        let mut store = SafetensorsStore::from_bytes(None).metadata(HEADER_KEY, header);
+        self.net.save_into(&mut store).map_err(|e| e.to_string())?;
+        store.get_bytes().map_err(|e| e.to_string())
+    }
+
+    /// Saves the model atomically (a failed write leaves any old file intact).
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        let write_error = |reason: String| ModelError::Write {
+            path: path.to_owned(),
+            reason,
+        };
+        let bytes = self.to_bytes().map_err(write_error)?;
+        crate::motion::write_atomically(path, |w| w.write_all(&bytes))
+            .map_err(|e| write_error(e.to_string()))
+    }
+
+    /// Mapping of normalized outputs to pixels.
+    pub fn image_plane(&self) -> ImagePlane {
+        self.header.image_plane
+    }
+
+    /// Number of trainable values.
+    pub fn parameter_count(&self) -> usize {
+        self.net.num_params()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{metric_tensor, roll_tensor, to_vec};
+    use crate::window::{METRIC_LEN, ROLL_LEN};
+
+    #[test]
+    fn embedded_model_loads_and_gives_finite_output() {
+        let model = PianistModel::embedded_default();
+        let device = default_device();
+        let mut roll = vec![0.0; 3 * ROLL_LEN];
+        for (i, v) in roll.iter_mut().enumerate() {
+            *v = (i % 97 == 0) as u8 as f32;
+        }
+        let channels = model.header.config.roll_channels;
+        let roll = roll_tensor(roll.repeat(channels), 3, channels, &device);
+        let (out, _) = model.net.forward_sequence(roll, metric_tensor(vec![0.0; 3 * METRIC_LEN], 3, &device), 1, None);
+        let out = to_vec(out);
+        assert_eq!(out.len(), 48);
+        assert!(out.iter().all(|v| v.is_finite()));
+        assert!(EMBEDDED_DEFAULT.len() < 3_000_000);
+    }
+
+    #[test]
+    fn save_and_load_round_trip() {
+        let device = default_device();
+        let mut model = PianistModel::new(ModelConfig::default(), &device);
+        model.header.description = "test".into();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        model.save(&path).unwrap();
+        let back = PianistModel::load(&path).unwrap();
+        assert_eq!(back.header, model.header);
+        let a = to_vec(model.net.roll_fc.weight.val());
+        let b = to_vec(back.net.roll_fc.weight.val());
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn wrong_files_give_clear_errors() {
+        let err = PianistModel::from_bytes(b"definitely not a model", "x.bin").unwrap_err();
+        assert!(matches!(err, ModelError::Format { .. }), "{err}");
+        assert!(err.to_string().starts_with("x.bin: "));
+        // Weights of one shape under a header claiming another.
+        let device = default_device();
+        let model = PianistModel::new(ModelConfig::default(), &device);
+        let mut other = model.clone();
+        other.header.config.lstm1_hidden = 64;
+        let bytes = {
+            let header = serde_json::to_string(&other.header).unwrap();
+            let mut store = SafetensorsStore::from_bytes(None).metadata(HEADER_KEY, header);
+            model.net.save_into(&mut store).unwrap();
+            store.get_bytes().unwrap()
+        };
+        let err = PianistModel::from_bytes(&bytes, "wrong.safetensors").unwrap_err();
+        assert!(matches!(err, ModelError::Shape { .. }), "{err}");
+        let missing = PianistModel::load(Path::new("/nonexistent/model.safetensors")).unwrap_err();
+        assert!(matches!(missing, ModelError::Io { .. }));
+    }
+}

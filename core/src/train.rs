@@ -1,0 +1,518 @@
+//! Training (`pianist train`): truncated backpropagation through time over recordings, the
+//! paper's two-stage L1 loss, Adam, checkpoints every epoch, seeded and resumable.
+//!
+//! Stage 1 (the first `joint_only_epochs`): L1 on joints with weight decay 1e-8. Stage 2: L1 on
+//! joints plus L1 on the 7 limb displacements (paper eq. 2). Missing or low-confidence joints
+//! are masked out of both terms. Recordings are laid end to end into `batch_size` parallel
+//! streams cut into `chunk_frames`-frame chunks; the LSTM state runs on from chunk to chunk of a
+//! stream (detached) and restarts where a recording starts.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::frames::FrameInput;
+use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState, PianistNet};
+use crate::model_file::{ModelError, PianistModel};
+use crate::skeleton::{Pose, JOINT_COUNT, LIMBS, POSE_VALUES};
+use crate::window::{piece_window_channels, MetricMode, METRIC_LEN, ROLL_LEN};
+
+/// One piece to learn from: per-frame inputs and the normalized target poses.
+#[derive(Clone, Debug)]
+pub struct Recording {
+    /// Name for reports.
+    pub name: String,
+    /// Per-frame inputs.
+    pub frames: Vec<FrameInput>,
+    /// Target poses, per-piece normalized, one per frame.
+    pub poses: Vec<Pose>,
+    /// Which joints of each frame are present and confident.
+    pub valid: Vec<[bool; JOINT_COUNT]>,
+}
+
+/// Settings of a training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainConfig {
+    /// Epochs in all.
+    pub epochs: usize,
+    /// Epochs of stage 1 (joints only, weight decay).
+    pub joint_only_epochs: usize,
+    /// Frames per chunk of truncated backpropagation.
+    pub chunk_frames: usize,
+    /// Parallel streams per step.
+    pub batch_size: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// L2 weight decay of stage 1.
+    pub weight_decay: f32,
+    /// Seed of initialization and stream order.
+    pub seed: u64,
+    /// Metric input on or off (the paper's ablation).
+    pub metric: MetricModeSetting,
+    /// Stop after this many optimizer steps in all (for tests); `None` = no limit.
+    pub max_steps: Option<usize>,
+}
+
+/// Serializable [`MetricMode`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MetricModeSetting {
+    /// Beats in the metric rows.
+    #[default]
+    On,
+    /// Metric rows all zero.
+    Off,
+}
+
+impl From<MetricModeSetting> for MetricMode {
+    fn from(m: MetricModeSetting) -> Self {
+        match m {
+            MetricModeSetting::On => MetricMode::On,
+            MetricModeSetting::Off => MetricMode::Off,
+        }
+    }
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 150,
+            joint_only_epochs: 30,
+            chunk_frames: 64,
+            batch_size: 16,
+            learning_rate: 1e-3,
+            weight_decay: 1e-8,
+            seed: 1,
+            metric: MetricModeSetting::On,
+            max_steps: None,
+        }
+    }
+}
+
+/// What happened in one epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss of the epoch.
+    pub loss: f64,
+    /// Mean joint L1 (per coordinate, valid joints) of the epoch.
+    pub joint_mae: f64,
+    /// Training speed.
+    pub frames_per_s: f64,
+}
+
+/// Progress reported while training.
+#[derive(Clone, Debug)]
+pub enum TrainEvent {
+    /// One optimizer step finished.
+    Step {
+        /// 1-based epoch.
+        epoch: usize,
+        /// Step within the epoch, 1-based.
+        step: usize,
+        /// Steps per epoch.
+        steps_per_epoch: usize,
+        /// Loss of the step.
+        loss: f64,
+        /// Speed so far this epoch.
+        frames_per_s: f64,
+    },
+    /// An epoch finished (and was checkpointed when a directory is set).
+    Epoch(EpochRecord),
+}
+
+/// Why training stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Nothing to train on.
+    #[error("no training frames: {0}")]
+    NoData(String),
+    /// A checkpoint could not be written or read.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// Checkpoint directory.
+        path: PathBuf,
+        /// What failed.
+        reason: String,
+    },
+    /// The model could not be saved or loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The loss became NaN or infinite.
+    #[error("the loss diverged (not finite) at epoch {epoch}")]
+    Diverged {
+        /// Epoch where it happened.
+        epoch: usize,
+    },
+}
+
+/// Saved progress, beside the model in a checkpoint directory.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct CheckpointState {
+    config: TrainConfig,
+    epochs_done: usize,
+    history: Vec<EpochRecord>,
+}
+
+/// One chunk slot of one stream: frames `start..start + len` of a recording.
+#[derive(Clone, Copy, Debug)]
+struct ChunkRef {
+    recording: usize,
+    start: usize,
+    /// Restart the LSTM state before this chunk (a recording starts here).
+    reset: bool,
+}
+
+/// Streams of chunks for one epoch: recordings in a seeded order, balanced over the streams.
+fn plan_streams(recordings: &[Recording], config: &TrainConfig, rng: &mut ChaCha8Rng) -> Vec<Vec<Option<ChunkRef>>> {
+    let mut order: Vec<usize> = (0..recordings.len()).collect();
+    order.shuffle(rng);
+    let mut streams: Vec<Vec<Option<ChunkRef>>> = vec![Vec::new(); config.batch_size.max(1)];
+    for r in order {
+        let shortest = (0..streams.len()).min_by_key(|&s| streams[s].len()).unwrap_or(0);
+        let frames = recordings[r].frames.len();
+        for (k, start) in (0..frames).step_by(config.chunk_frames).enumerate() {
+            streams[shortest].push(Some(ChunkRef { recording: r, start, reset: k == 0 }));
+        }
+    }
+    let longest = streams.iter().map(Vec::len).max().unwrap_or(0);
+    for s in &mut streams {
+        s.resize(longest, None);
+    }
+    streams
+}
+
+/// Host buffers of one step: windows, targets, masks.
+struct StepBatch {
+    roll: Vec<f32>,
+    metric: Vec<f32>,
+    target: Vec<f32>,
+    /// Per value (16 per frame): 1 where the joint is valid.
+    mask: Vec<f32>,
+    /// Per limb coordinate (14 per frame): 1 where both ends are valid.
+    limb_mask: Vec<f32>,
+    /// Per stream: 0 where the state restarts.
+    keep_state: Vec<f32>,
+    valid_frames: usize,
+}
+
+fn build_step(recordings: &[Recording], chunks: &[Option<ChunkRef>], t_len: usize, mode: MetricMode, channels: usize) -> StepBatch {
+    let b = chunks.len();
+    let n = b * t_len;
+    let mut batch = StepBatch {
+        roll: vec![0.0; n * ROLL_LEN * channels],
+        metric: vec![0.0; n * METRIC_LEN],
+        target: vec![0.0; n * POSE_VALUES],
+        mask: vec![0.0; n * POSE_VALUES],
+        limb_mask: vec![0.0; n * LIMBS.len() * 2],
+        keep_state: vec![1.0; b],
+        valid_frames: 0,
+    };
+    for (s, chunk) in chunks.iter().enumerate() {
+        let Some(chunk) = chunk else {
+            batch.keep_state[s] = 0.0;
+            continue;
+        };
+        if chunk.reset {
+            batch.keep_state[s] = 0.0;
+        }
+        let rec = &recordings[chunk.recording];
+        for t in 0..t_len {
+            let f = chunk.start + t;
+            if f >= rec.frames.len() {
+                break;
+            }
+            let i = s * t_len + t;
+            let roll = &mut batch.roll[i * ROLL_LEN * channels..(i + 1) * ROLL_LEN * channels];
+            piece_window_channels(&rec.frames, f, mode, channels, roll, &mut batch.metric[i * METRIC_LEN..(i + 1) * METRIC_LEN]);
+            let values = rec.poses[f].to_interleaved();
+            batch.target[i * POSE_VALUES..(i + 1) * POSE_VALUES].copy_from_slice(&values);
+            let valid = rec.valid[f];
+            for j in 0..JOINT_COUNT {
+                let m = valid[j] as u8 as f32;
+                batch.mask[i * POSE_VALUES + 2 * j] = m;
+                batch.mask[i * POSE_VALUES + 2 * j + 1] = m;
+            }
+            for (l, &(a, c)) in LIMBS.iter().enumerate() {
+                let m = (valid[a] && valid[c]) as u8 as f32;
+                batch.limb_mask[(i * LIMBS.len() + l) * 2] = m;
+                batch.limb_mask[(i * LIMBS.len() + l) * 2 + 1] = m;
+            }
+            batch.valid_frames += valid.iter().any(|&v| v) as usize;
+        }
+    }
+    batch
+}
+
+/// Limb displacement vectors `child - parent`: `[n, 16]` -> `[n, 14]`.
+fn limbs(poses: Tensor<2>) -> Tensor<2> {
+    let parts: Vec<Tensor<2>> = LIMBS
+        .iter()
+        .map(|&(a, c)| poses.clone().narrow(1, 2 * c, 2) - poses.clone().narrow(1, 2 * a, 2))
+        .collect();
+    Tensor::cat(parts, 1)
+}
+
+/// The paper's loss on one batch; returns (loss, joint L1 per valid coordinate).
+fn loss(pred: Tensor<2>, batch: &StepBatch, limb_term: bool, device: &Device) -> (Tensor<1>, Tensor<1>) {
+    let n = batch.target.len() / POSE_VALUES;
+    let target: Tensor<2> = Tensor::from_data(TensorData::new(batch.target.clone(), [n, POSE_VALUES]), device);
+    let mask: Tensor<2> = Tensor::from_data(TensorData::new(batch.mask.clone(), [n, POSE_VALUES]), device);
+    let frames = batch.valid_frames.max(1) as f64;
+    let coords = batch.mask.iter().sum::<f32>().max(1.0) as f64;
+    let joint_abs = (pred.clone() - target.clone()).abs() * mask;
+    // Per frame: the sum over its 16 values, averaged over frames (as torch_ref).
+    let joint_loss = joint_abs.clone().sum() / frames;
+    let joint_mae = joint_abs.sum().detach() / coords;
+    if !limb_term {
+        return (joint_loss, joint_mae);
+    }
+    let limb_mask: Tensor<2> = Tensor::from_data(TensorData::new(batch.limb_mask.clone(), [n, LIMBS.len() * 2]), device);
+    let limb_loss = ((limbs(pred) - limbs(target)).abs() * limb_mask).sum() / frames;
+    (joint_loss + limb_loss, joint_mae)
+}
+
+fn checkpoint_error(path: &Path, reason: impl ToString) -> TrainError {
+    TrainError::Checkpoint {
+        path: path.to_owned(),
+        reason: reason.to_string(),
+    }
+}
+
+/// Trains a model; with `checkpoint_dir` it saves after every epoch and resumes from what the
+/// directory holds. `start` is the model to begin from when not resuming.
+pub fn train(
+    start: Option<PianistModel>,
+    model_config: ModelConfig,
+    recordings: &[Recording],
+    config: &TrainConfig,
+    checkpoint_dir: Option<&Path>,
+    progress: &mut dyn FnMut(&TrainEvent),
+) -> Result<(PianistModel, Vec<EpochRecord>), TrainError> {
+    let total_frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
+    if total_frames == 0 {
+        return Err(TrainError::NoData(format!("{} recordings with no frames", recordings.len())));
+    }
+    if recordings.iter().any(|r| r.poses.len() != r.frames.len() || r.valid.len() != r.frames.len()) {
+        return Err(TrainError::NoData("a recording has different numbers of frames and poses".into()));
+    }
+    let device = default_device().autodiff();
+    device.seed(config.seed);
+    let mut history = Vec::new();
+    let mut epochs_done = 0;
+    let mut model = start.unwrap_or_else(|| PianistModel::new(model_config, &device));
+    let resumed = match checkpoint_dir {
+        Some(dir) if dir.join("state.json").exists() => {
+            let text = std::fs::read_to_string(dir.join("state.json")).map_err(|e| checkpoint_error(dir, e))?;
+            let state: CheckpointState = serde_json::from_str(&text).map_err(|e| checkpoint_error(dir, e))?;
+            model = PianistModel::load(&dir.join("model.safetensors"))?;
+            epochs_done = state.epochs_done;
+            history = state.history;
+            true
+        }
+        _ => false,
+    };
+    let channels = model.header.config.roll_channels;
+    let mut net: PianistNet = model.net.clone().train();
+    let mode: MetricMode = config.metric.into();
+    let adam = |decay: bool| {
+        let c = AdamConfig::new();
+        if decay {
+            c.with_weight_decay(Some(WeightDecayConfig::new(config.weight_decay))).init()
+        } else {
+            c.init()
+        }
+    };
+    let stage = |epoch: usize| epoch < config.joint_only_epochs;
+    let mut optimizer = adam(stage(epochs_done));
+    if resumed && checkpoint_dir.is_some_and(|d| d.join("optimizer.bpk").exists()) {
+        let dir = checkpoint_dir.expect("checked");
+        optimizer = optimizer.load(dir.join("optimizer.bpk")).map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    // Skip the stream orders of the epochs already done, so a resumed run equals an unbroken one.
+    for _ in 0..epochs_done {
+        plan_streams(recordings, config, &mut rng);
+    }
+    let mut steps_total = 0usize;
+    for epoch in epochs_done..config.epochs {
+        if epoch == config.joint_only_epochs && epoch > 0 {
+            // Stage 2 starts with a fresh optimizer without weight decay.
+            optimizer = adam(false);
+        }
+        let limb_term = !stage(epoch);
+        let streams = plan_streams(recordings, config, &mut rng);
+        let steps = streams.first().map_or(0, Vec::len);
+        let started = Instant::now();
+        let (mut loss_sum, mut mae_sum, mut frames_done) = (0.0, 0.0, 0usize);
+        let mut state: Option<NetState> = None;
+        for step in 0..steps {
+            let chunks: Vec<Option<ChunkRef>> = streams.iter().map(|s| s[step]).collect();
+            let batch = build_step(recordings, &chunks, config.chunk_frames, mode, channels);
+            let b = chunks.len();
+            let n = b * config.chunk_frames;
+            let keep: Tensor<2> = Tensor::from_data(TensorData::new(batch.keep_state.clone(), [b, 1]), &device);
+            state = state.map(|s| {
+                let k = |st: burn::nn::LstmState<2>| {
+                    burn::nn::LstmState::new(st.cell * keep.clone(), st.hidden * keep.clone())
+                };
+                NetState { lstm1: k(s.lstm1), lstm2: k(s.lstm2) }
+            });
+            let (out, new_state) = net.forward_sequence(
+                roll_tensor(batch.roll.clone(), n, channels, &device),
+                metric_tensor(batch.metric.clone(), n, &device),
+                b,
+                state,
+            );
+            state = Some(new_state.detach());
+            let (loss_value, mae) = loss(out.reshape([n, POSE_VALUES]), &batch, limb_term, &device);
+            let loss_host = to_vec(loss_value.clone())[0] as f64;
+            if !loss_host.is_finite() {
+                return Err(TrainError::Diverged { epoch: epoch + 1 });
+            }
+            let grads = GradientsParams::from_grads(loss_value.backward(), &net);
+            net = optimizer.step(config.learning_rate, net, grads);
+            loss_sum += loss_host;
+            mae_sum += to_vec(mae)[0] as f64;
+            frames_done += batch.valid_frames;
+            steps_total += 1;
+            progress(&TrainEvent::Step {
+                epoch: epoch + 1,
+                step: step + 1,
+                steps_per_epoch: steps,
+                loss: loss_host,
+                frames_per_s: frames_done as f64 / started.elapsed().as_secs_f64().max(1e-9),
+            });
+            if config.max_steps.is_some_and(|m| steps_total >= m) {
+                break;
+            }
+        }
+        let done_steps = steps.max(1) as f64;
+        let record = EpochRecord {
+            epoch: epoch + 1,
+            loss: loss_sum / done_steps,
+            joint_mae: mae_sum / done_steps,
+            frames_per_s: frames_done as f64 / started.elapsed().as_secs_f64().max(1e-9),
+        };
+        history.push(record.clone());
+        model.net = net.valid();
+        if let Some(dir) = checkpoint_dir {
+            save_checkpoint(dir, &model, &optimizer, config, epoch + 1, &history)?;
+        }
+        progress(&TrainEvent::Epoch(record));
+        if config.max_steps.is_some_and(|m| steps_total >= m) {
+            break;
+        }
+    }
+    model.net = net.valid();
+    Ok((model, history))
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    model: &PianistModel,
+    optimizer: &burn::optim::ModuleOptimizer,
+    config: &TrainConfig,
+    epochs_done: usize,
+    history: &[EpochRecord],
+) -> Result<(), TrainError> {
+    std::fs::create_dir_all(dir).map_err(|e| checkpoint_error(dir, e))?;
+    model.save(&dir.join("model.safetensors"))?;
+    let tmp = dir.join("optimizer.bpk.tmp");
+    optimizer.save(&tmp).map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+    std::fs::rename(&tmp, dir.join("optimizer.bpk")).map_err(|e| checkpoint_error(dir, e))?;
+    let state = CheckpointState { config: config.clone(), epochs_done, history: history.to_vec() };
+    let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(dir, e))?;
+    crate::motion::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
+        .map_err(|e| checkpoint_error(dir, e))?;
+    write_loss_csv(&dir.join("loss.csv"), history).map_err(|e| checkpoint_error(dir, e))
+}
+
+/// Writes the loss curve as CSV (`epoch,loss,joint_mae,frames_per_s`).
+pub fn write_loss_csv(path: &Path, history: &[EpochRecord]) -> Result<(), crate::motion::MotionError> {
+    crate::motion::write_atomically(path, |w| {
+        writeln!(w, "epoch,loss,joint_mae,frames_per_s")?;
+        for r in history {
+            writeln!(w, "{},{},{},{:.1}", r.epoch, r.loss, r.joint_mae, r.frames_per_s)?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metric::MetricClass;
+
+    /// A recording where the target follows the notes, so there is something to learn.
+    fn toy_recording(name: &str, frames: usize, seed: u64) -> Recording {
+        let mut s = seed;
+        let mut inputs = Vec::new();
+        let mut poses = Vec::new();
+        for f in 0..frames {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let mut frame = FrameInput { metric: if f % 15 == 0 { MetricClass::Beat } else { MetricClass::NoBeat }, ..Default::default() };
+            let key = 40 + ((s >> 50) % 40) as u8;
+            frame.keys_down.insert(key);
+            inputs.push(frame);
+            let x = (key as f32 - 60.0) / 20.0;
+            poses.push(Pose::from_interleaved(&[x, -x, 0.5, 0.1, -0.5, 0.2, x, 0.3, 0.1, 0.1, x, 0.0, -x, 0.4, 0.2, -0.2]));
+        }
+        Recording { name: name.into(), frames: inputs, poses, valid: vec![[true; JOINT_COUNT]; frames] }
+    }
+
+    fn small_config() -> TrainConfig {
+        TrainConfig { epochs: 2, joint_only_epochs: 1, chunk_frames: 8, batch_size: 2, learning_rate: 3e-3, ..Default::default() }
+    }
+
+    #[test]
+    fn loss_goes_down_and_masks_apply() {
+        let recs = vec![toy_recording("a", 24, 1), toy_recording("b", 20, 2)];
+        let config = TrainConfig { epochs: 4, ..small_config() };
+        let (_, history) = train(None, ModelConfig::default(), &recs, &config, None, &mut |_| {}).unwrap();
+        assert_eq!(history.len(), 4);
+        assert!(history[3].joint_mae < history[0].joint_mae, "{history:?}");
+        // Masked joints never count: a recording with every joint invalid trains on nothing.
+        let mut hidden = toy_recording("c", 16, 3);
+        hidden.valid = vec![[false; JOINT_COUNT]; 16];
+        let (_, h) = train(None, ModelConfig::default(), &[hidden], &TrainConfig { epochs: 1, ..small_config() }, None, &mut |_| {}).unwrap();
+        assert_eq!(h[0].loss, 0.0);
+    }
+
+    #[test]
+    fn seeded_runs_repeat_and_resume_equals_unbroken() {
+        let recs = vec![toy_recording("a", 20, 5), toy_recording("b", 18, 6)];
+        let config = small_config();
+        let run = |dir: Option<&Path>, config: &TrainConfig| {
+            train(None, ModelConfig::default(), &recs, config, dir, &mut |_| {}).unwrap()
+        };
+        let (m1, h1) = run(None, &config);
+        let (m2, h2) = run(None, &config);
+        assert_eq!(h1.iter().map(|r| r.loss).collect::<Vec<_>>(), h2.iter().map(|r| r.loss).collect::<Vec<_>>());
+        assert_eq!(to_vec(m1.net.out.weight.val()), to_vec(m2.net.out.weight.val()));
+        let dir = tempfile::tempdir().unwrap();
+        run(Some(dir.path()), &TrainConfig { epochs: 1, ..config.clone() });
+        assert!(dir.path().join("model.safetensors").exists() && dir.path().join("loss.csv").exists());
+        let (m3, h3) = run(Some(dir.path()), &config);
+        assert_eq!(h3.len(), 2);
+        assert!((h3[1].loss - h1[1].loss).abs() < 1e-5 * h1[1].loss.abs().max(1.0), "{h3:?} vs {h1:?}");
+        let (a, b) = (to_vec(m3.net.out.weight.val()), to_vec(m1.net.out.weight.val()));
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
+    }
+
+    #[test]
+    fn empty_data_is_an_error() {
+        let err = train(None, ModelConfig::default(), &[], &small_config(), None, &mut |_| {}).unwrap_err();
+        assert!(matches!(err, TrainError::NoData(_)));
+    }
+}
