@@ -1,0 +1,244 @@
+//! OSC output over UDP (worker thread only).
+//!
+//! Per frame one time-tagged bundle:
+//! - `/pianist/skeleton i f f f*16`: frame index, host seconds, host quarter notes, then
+//!   `x0 y0 .. x7 y7` in image-plane coordinates scaled to 0..1 (x right, y down), OpenPose order;
+//! - `/pianist/joint/<name> f f` for each joint (`nose`, `neck`, `right_shoulder`, ...).
+//!
+//! About once a second, and whenever frames were dropped, a plain message
+//! `/pianist/status i i i f` = frames dropped by the audio thread, bundles sent, latency in
+//! samples, mean engine time per frame in milliseconds.
+
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::time::SystemTime;
+
+use pianist_core::skeleton::{ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES};
+use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
+
+/// Address of the whole-skeleton message.
+pub const SKELETON_ADDRESS: &str = "/pianist/skeleton";
+/// Prefix of the per-joint messages.
+pub const JOINT_ADDRESS_PREFIX: &str = "/pianist/joint/";
+/// Address of the status message.
+pub const STATUS_ADDRESS: &str = "/pianist/status";
+
+/// Why OSC output is not working.
+#[derive(Debug, thiserror::Error)]
+pub enum OscError {
+    /// The target is not `host:port`.
+    #[error("OSC target '{0}' is not host:port")]
+    BadTarget(String),
+    /// Binding or sending failed.
+    #[error("OSC to {target}: {source}")]
+    Io {
+        /// The target.
+        target: String,
+        /// The socket error.
+        source: std::io::Error,
+    },
+}
+
+/// One frame's values as OSC sends them.
+#[derive(Clone, Copy, Debug)]
+pub struct OscFrame {
+    /// Frame index on the host timeline.
+    pub frame_index: i64,
+    /// Host seconds of the frame.
+    pub host_time_s: f64,
+    /// Host quarter notes of the frame (sent as -1 when unknown, so receivers get a float).
+    pub host_beats: f64,
+    /// The pose in image-plane pixels.
+    pub pose_px: Pose,
+}
+
+/// A UDP socket and reusable packet buffers.
+pub struct OscSender {
+    /// Socket bound to an ephemeral local port.
+    socket: UdpSocket,
+    /// Resolved destination.
+    target: SocketAddr,
+    /// The target as the user typed it (for messages).
+    target_text: String,
+    /// The bundle, rebuilt in place each frame.
+    packet: OscPacket,
+    /// Encoding buffer, reused.
+    buffer: Vec<u8>,
+}
+
+impl OscSender {
+    /// Resolves `target` (`host:port`) and binds a local socket.
+    pub fn connect(target: &str) -> Result<Self, OscError> {
+        let addr = target
+            .to_socket_addrs()
+            .map_err(|_| OscError::BadTarget(target.to_owned()))?
+            .next()
+            .ok_or_else(|| OscError::BadTarget(target.to_owned()))?;
+        let bind: SocketAddr = if addr.is_ipv4() {
+            "0.0.0.0:0".parse().expect("valid literal")
+        } else {
+            "[::]:0".parse().expect("valid literal")
+        };
+        let io = |source| OscError::Io {
+            target: target.to_owned(),
+            source,
+        };
+        let socket = UdpSocket::bind(bind).map_err(io)?;
+        socket.set_nonblocking(true).map_err(io)?;
+        let mut content = Vec::with_capacity(1 + JOINT_COUNT);
+        content.push(OscPacket::Message(OscMessage {
+            addr: SKELETON_ADDRESS.to_owned(),
+            args: vec![OscType::Int(0); 3 + 2 * JOINT_COUNT],
+        }));
+        for name in JOINT_NAMES {
+            content.push(OscPacket::Message(OscMessage {
+                addr: format!("{JOINT_ADDRESS_PREFIX}{name}"),
+                args: vec![OscType::Float(0.0); 2],
+            }));
+        }
+        Ok(OscSender {
+            socket,
+            target: addr,
+            target_text: target.to_owned(),
+            packet: OscPacket::Bundle(OscBundle {
+                timetag: OscTime {
+                    seconds: 0,
+                    fractional: 1,
+                },
+                content,
+            }),
+            buffer: Vec::with_capacity(1024),
+        })
+    }
+
+    /// The target as typed.
+    pub fn target(&self) -> &str {
+        &self.target_text
+    }
+
+    /// Sends one frame's bundle, time-tagged with the current wall-clock time.
+    pub fn send_frame(&mut self, frame: &OscFrame, plane: &ImagePlane) -> Result<(), OscError> {
+        fill_bundle(&mut self.packet, frame, plane, SystemTime::now());
+        self.send_packet()
+    }
+
+    /// Sends the status message.
+    pub fn send_status(
+        &mut self,
+        dropped: u64,
+        sent: u64,
+        latency_samples: u32,
+        inference_ms: f32,
+    ) -> Result<(), OscError> {
+        let status = OscPacket::Message(OscMessage {
+            addr: STATUS_ADDRESS.to_owned(),
+            args: vec![
+                OscType::Int(dropped.min(i32::MAX as u64) as i32),
+                OscType::Int(sent.min(i32::MAX as u64) as i32),
+                OscType::Int(latency_samples.min(i32::MAX as u32) as i32),
+                OscType::Float(inference_ms),
+            ],
+        });
+        self.buffer.clear();
+        rosc::encoder::encode_into(&status, &mut self.buffer).expect("Vec output is infallible");
+        self.send_buffer()
+    }
+
+    fn send_packet(&mut self) -> Result<(), OscError> {
+        self.buffer.clear();
+        rosc::encoder::encode_into(&self.packet, &mut self.buffer)
+            .expect("Vec output is infallible");
+        self.send_buffer()
+    }
+
+    fn send_buffer(&mut self) -> Result<(), OscError> {
+        match self.socket.send_to(&self.buffer, self.target) {
+            Ok(_) => Ok(()),
+            Err(source) => Err(OscError::Io {
+                target: self.target_text.clone(),
+                source,
+            }),
+        }
+    }
+}
+
+/// Writes a frame's values into the bundle's preallocated arguments.
+fn fill_bundle(packet: &mut OscPacket, frame: &OscFrame, plane: &ImagePlane, now: SystemTime) {
+    let OscPacket::Bundle(bundle) = packet else {
+        return;
+    };
+    bundle.timetag = OscTime::try_from(now).unwrap_or(OscTime {
+        seconds: 0,
+        fractional: 1,
+    });
+    let unit = plane.to_unit(&frame.pose_px);
+    let finite = |v: f32| if v.is_finite() { v } else { 0.0 };
+    let beats = if frame.host_beats.is_finite() {
+        frame.host_beats
+    } else {
+        -1.0
+    };
+    for (i, item) in bundle.content.iter_mut().enumerate() {
+        let OscPacket::Message(msg) = item else {
+            continue;
+        };
+        if i == 0 {
+            msg.args[0] =
+                OscType::Int(frame.frame_index.clamp(i32::MIN as i64, i32::MAX as i64) as i32);
+            msg.args[1] = OscType::Float(frame.host_time_s as f32);
+            msg.args[2] = OscType::Float(beats as f32);
+            for (j, xy) in unit.joints.iter().enumerate() {
+                msg.args[3 + 2 * j] = OscType::Float(finite(xy[0]));
+                msg.args[4 + 2 * j] = OscType::Float(finite(xy[1]));
+            }
+        } else {
+            let xy = unit.joints[i - 1];
+            msg.args[0] = OscType::Float(finite(xy[0]));
+            msg.args[1] = OscType::Float(finite(xy[1]));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bundle_follows_the_schema_and_reaches_a_socket() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+            .unwrap();
+        let mut tx = OscSender::connect(&rx.local_addr().unwrap().to_string()).unwrap();
+        let plane = ImagePlane::default();
+        let pose = Pose::from_interleaved(&[
+            360.0, 240.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 720.0, 480.0,
+        ]);
+        let frame = OscFrame {
+            frame_index: 42,
+            host_time_s: 1.4,
+            host_beats: 2.8,
+            pose_px: pose,
+        };
+        tx.send_frame(&frame, &plane).unwrap();
+        let mut buf = [0u8; 2048];
+        let n = rx.recv(&mut buf).unwrap();
+        let (_, packet) = rosc::decoder::decode_udp(&buf[..n]).unwrap();
+        let OscPacket::Bundle(bundle) = packet else {
+            panic!("not a bundle")
+        };
+        assert_eq!(bundle.content.len(), 9);
+        let OscPacket::Message(skeleton) = &bundle.content[0] else {
+            panic!()
+        };
+        assert_eq!(skeleton.addr, SKELETON_ADDRESS);
+        assert_eq!(skeleton.args.len(), 19);
+        assert_eq!(skeleton.args[0], OscType::Int(42));
+        assert_eq!(skeleton.args[3], OscType::Float(0.5));
+        assert_eq!(skeleton.args[4], OscType::Float(0.5));
+        let OscPacket::Message(wrist) = &bundle.content[8] else {
+            panic!()
+        };
+        assert_eq!(wrist.addr, "/pianist/joint/left_wrist");
+        assert_eq!(wrist.args, vec![OscType::Float(1.0), OscType::Float(1.0)]);
+        assert!(OscSender::connect("no port here").is_err());
+    }
+}

@@ -1,0 +1,159 @@
+//! Arrangement recording: skeleton frames kept by arrangement position while the transport
+//! plays (playing a passage again replaces it), and the export of the whole arrangement.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use pianist_core::motion::{write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource};
+use pianist_core::notes::frame_time_s;
+use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose};
+
+/// One recorded skeleton frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedFrame {
+    /// Start of the frame in arrangement seconds.
+    pub host_time_s: f64,
+    /// Start of the frame in arrangement quarter notes (`NaN` if the host gave none).
+    pub host_beats: f64,
+    /// Pose in image-plane pixels.
+    pub pose_px: Pose,
+}
+
+/// Frames by arrangement frame index.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// Frames keyed by arrangement frame index (`floor(seconds * 30)`).
+    frames: BTreeMap<i64, RecordedFrame>,
+    /// The canvas of the pixel poses (the model's image plane).
+    plane: ImagePlane,
+    /// Frames added or replaced since the last export.
+    dirty: bool,
+}
+
+/// Why an export failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// Nothing has been recorded.
+    #[error("nothing recorded yet: play the arrangement with Record on")]
+    Empty,
+    /// No export path was chosen.
+    #[error("no export path set")]
+    NoPath,
+    /// Writing the file failed (the old file, if any, is unchanged).
+    #[error(transparent)]
+    Write(#[from] MotionError),
+}
+
+impl Recording {
+    /// Keeps a frame at its arrangement position, replacing what was there.
+    pub fn insert(&mut self, frame_index: i64, frame: RecordedFrame, plane: ImagePlane) {
+        self.frames.insert(frame_index, frame);
+        self.plane = plane;
+        self.dirty = true;
+    }
+
+    /// Frames held.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// True when nothing is recorded.
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// True when frames changed since the last export.
+    pub fn is_dirty(&self) -> bool {
+        self.dirty
+    }
+
+    /// Forgets everything.
+    pub fn clear(&mut self) {
+        self.frames.clear();
+        self.dirty = false;
+    }
+
+    /// The frames in arrangement order.
+    pub fn frames(&self) -> impl Iterator<Item = (i64, &RecordedFrame)> {
+        self.frames.iter().map(|(&i, f)| (i, f))
+    }
+
+    /// Marks the current content as exported.
+    pub fn mark_exported(&mut self) {
+        self.dirty = false;
+    }
+
+    /// The motion of the whole arrangement: every frame from the first recorded one to the
+    /// last at 30 fps; frames never played (gaps) are written as missing (all joints invalid),
+    /// so indices and times stay on the arrangement's 30 fps grid.
+    pub fn to_clip(&self) -> Result<MotionClip, ExportError> {
+        let (&first, _) = self.frames.first_key_value().ok_or(ExportError::Empty)?;
+        let (&last, _) = self.frames.last_key_value().ok_or(ExportError::Empty)?;
+        let mut clip = MotionClip::new(CoordFrame::Pixels, Some(self.plane));
+        clip.frames.reserve((last - first + 1) as usize);
+        for index in first..=last {
+            let time_s = frame_time_s(index);
+            clip.frames.push(match self.frames.get(&index) {
+                Some(f) => MotionFrame {
+                    beat: f.host_beats.is_finite().then_some(f.host_beats),
+                    ..MotionFrame::new(index, time_s, f.pose_px)
+                },
+                None => MotionFrame::missing(index, time_s),
+            });
+        }
+        Ok(clip)
+    }
+
+    /// Writes the whole arrangement to `path` as motion JSON, atomically. Returns the number of
+    /// frames written.
+    pub fn export(&self, path: &Path, source: &MotionSource) -> Result<usize, ExportError> {
+        if path.as_os_str().is_empty() {
+            return Err(ExportError::NoPath);
+        }
+        let clip = self.to_clip()?;
+        write_motion_json(path, &clip, Some(source))?;
+        Ok(clip.frames.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(t: f64) -> RecordedFrame {
+        RecordedFrame {
+            host_time_s: t,
+            host_beats: t * 2.0,
+            pose_px: Pose::from_interleaved(&[t as f32; 16]),
+        }
+    }
+
+    #[test]
+    fn replaying_replaces_and_export_marks_gaps() {
+        let mut rec = Recording::default();
+        let plane = ImagePlane::default();
+        for i in 0..10 {
+            rec.insert(i, frame(i as f64 / 30.0), plane);
+        }
+        rec.insert(3, frame(99.0), plane);
+        rec.insert(12, frame(0.4), plane);
+        assert_eq!(rec.len(), 11);
+        let clip = rec.to_clip().unwrap();
+        assert_eq!(clip.frames.len(), 13);
+        assert!(
+            !clip.frames[10].valid[0] && !clip.frames[11].valid[0] && clip.frames[12].all_valid()
+        );
+        assert_eq!(clip.frames[3].pose.joints[0][0], 99.0);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("motion.json");
+        assert_eq!(rec.export(&path, &MotionSource::default()).unwrap(), 13);
+        let back: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(back["frames"][12]["index"], 12);
+        assert_eq!(back["frames"][12]["time_s"], 0.4);
+        assert!(matches!(
+            Recording::default().export(&path, &MotionSource::default()),
+            Err(ExportError::Empty)
+        ));
+    }
+}

@@ -1,0 +1,609 @@
+//! The worker thread: runs the streaming engine on the frame records of the audio thread and
+//! feeds the editor, OSC, the arrangement recording and the JSON Lines stream.
+//!
+//! Started at activation, stopped and joined at deactivation and drop. The audio thread never
+//! waits for it: when it falls behind, the queue fills and the audio thread drops records.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use pianist_core::frames::FrameInput;
+use pianist_core::motion::{JsonLinesWriter, MotionFrame, MotionSource};
+use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT};
+
+use crate::bridge::FrameReceiver;
+use crate::clock::{FrameRecord, FLAG_PLAYING};
+use crate::engine::{EngineChoice, PoseEngine};
+use crate::osc::{OscFrame, OscSender};
+use crate::params::{read_setting, Mode, PianistParams};
+use crate::recording::RecordedFrame;
+use crate::score::{Score, FUTURE_FRAMES};
+use crate::shared::{EditorView, Shared, ROLL_FRAMES, ROLL_NOW};
+
+/// How long the worker sleeps when the queue is empty. Frames come every 33 ms.
+const IDLE_SLEEP: Duration = Duration::from_millis(2);
+/// How often settings (files, OSC target) are compared with what the worker uses.
+const SETTINGS_POLL: Duration = Duration::from_millis(50);
+/// Records kept for looking up the frame a delayed pose belongs to and for the editor's roll.
+const HISTORY: usize = 128;
+/// Frames between two OSC status messages.
+const STATUS_EVERY_FRAMES: u64 = 30;
+/// Time constant of the running mean pose that motion scale works around, in frames.
+const MEAN_POSE_FRAMES: f32 = 60.0;
+
+/// Test hook: while the file this variable names exists, the worker takes no records (so the
+/// host tests can show that a stalled worker makes the audio thread drop, not block).
+pub const STALL_ENV: &str = "SKELETON_PIANIST_TEST_STALL_FILE";
+
+/// A running worker; stopping joins the thread.
+pub struct WorkerHandle {
+    /// Asks the thread to finish.
+    stop: Arc<AtomicBool>,
+    /// The thread.
+    thread: Option<JoinHandle<()>>,
+}
+
+impl WorkerHandle {
+    /// Starts the worker on `receiver`.
+    pub fn spawn(
+        receiver: FrameReceiver,
+        params: Arc<PianistParams>,
+        shared: Arc<Shared>,
+        sample_rate_hz: f32,
+    ) -> std::io::Result<WorkerHandle> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread_stop = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("skeleton-pianist-worker".into())
+            .spawn(move || {
+                shared.status.worker_running.store(true, Ordering::Relaxed);
+                let mut worker = Worker::new(receiver, params, shared.clone(), sample_rate_hz);
+                worker.run(&thread_stop);
+                worker.finish();
+                shared.status.worker_running.store(false, Ordering::Relaxed);
+            })?;
+        Ok(WorkerHandle {
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Stops the thread and waits for it.
+    pub fn stop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            thread.thread().unpark();
+            if thread.join().is_err() {
+                nice_plug::nice_error!("the worker thread panicked");
+            }
+        }
+    }
+}
+
+impl Drop for WorkerHandle {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Settings the worker applied last, to notice changes from the editor or a loaded state.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Applied {
+    model_path: String,
+    score_path: String,
+    osc_target: String,
+    osc_enabled: bool,
+    jsonl_path: String,
+    recording_jsonl: bool,
+}
+
+/// An open JSON Lines stream.
+struct JsonlStream {
+    /// Where it goes.
+    path: PathBuf,
+    /// The writer; recreated after a jump or loop, since indices must increase within one.
+    writer: JsonLinesWriter<BufWriter<File>>,
+}
+
+/// The worker's state.
+struct Worker {
+    receiver: FrameReceiver,
+    params: Arc<PianistParams>,
+    shared: Arc<Shared>,
+    /// Samples per second, for latency.
+    sample_rate_hz: f32,
+    /// The engine in use and what it was built for.
+    engine: Option<Box<dyn PoseEngine>>,
+    engine_choice: Option<EngineChoice>,
+    /// Mode of the last frame.
+    mode: Mode,
+    /// Score for anticipation.
+    score: Option<Arc<Score>>,
+    /// Future frames buffer for anticipation (reused).
+    future: [FrameInput; FUTURE_FRAMES],
+    /// Recent records (ring), newest at `history_next - 1`.
+    history: Box<[FrameRecord]>,
+    /// Records pushed into `history` in total.
+    history_count: u64,
+    /// Settings in use.
+    applied: Applied,
+    last_settings_poll: Instant,
+    osc: Option<OscSender>,
+    jsonl: Option<JsonlStream>,
+    /// Running mean poses (pixels) for motion scale; `None` until the first pose after a reset.
+    mean_px: Option<Pose>,
+    /// The pose timeline was in playing frames (for export on stop).
+    pose_playing: bool,
+    /// Frames since the last OSC status message.
+    frames_since_status: u64,
+    /// Drops already reported in a status message.
+    drops_reported: u64,
+    /// Drops counted by earlier activations, so the status is cumulative.
+    drops_base: u64,
+}
+
+impl Worker {
+    fn new(
+        receiver: FrameReceiver,
+        params: Arc<PianistParams>,
+        shared: Arc<Shared>,
+        sample_rate_hz: f32,
+    ) -> Self {
+        let drops_base = shared.status.queue_dropped.load(Ordering::Relaxed);
+        Worker {
+            receiver,
+            params,
+            shared,
+            sample_rate_hz,
+            engine: None,
+            engine_choice: None,
+            mode: Mode::Live,
+            score: None,
+            future: [FrameInput::default(); FUTURE_FRAMES],
+            history: vec![empty_record(); HISTORY].into_boxed_slice(),
+            history_count: 0,
+            applied: Applied::default(),
+            last_settings_poll: Instant::now() - SETTINGS_POLL,
+            osc: None,
+            jsonl: None,
+            mean_px: None,
+            pose_playing: false,
+            frames_since_status: 0,
+            drops_reported: 0,
+            drops_base,
+        }
+    }
+
+    fn run(&mut self, stop: &AtomicBool) {
+        self.poll_settings(true);
+        while !stop.load(Ordering::Relaxed) {
+            if self.last_settings_poll.elapsed() >= SETTINGS_POLL {
+                self.poll_settings(false);
+            }
+            if stalled() {
+                std::thread::park_timeout(IDLE_SLEEP);
+                continue;
+            }
+            let mut handled = 0;
+            while let Some(record) = self.receiver.recv() {
+                self.handle(&record);
+                handled += 1;
+                if stop.load(Ordering::Relaxed) || handled >= 64 {
+                    break;
+                }
+            }
+            self.shared
+                .status
+                .queue_dropped
+                .store(self.drops_base + self.receiver.dropped(), Ordering::Relaxed);
+            if handled == 0 {
+                std::thread::park_timeout(IDLE_SLEEP);
+            }
+        }
+    }
+
+    /// Flushes outputs before the thread ends.
+    fn finish(&mut self) {
+        if let Some(stream) = self.jsonl.as_mut() {
+            let _ = stream.writer.flush();
+        }
+        self.send_status();
+    }
+
+    /// Re-reads the settings and applies what changed.
+    fn poll_settings(&mut self, first: bool) {
+        self.last_settings_poll = Instant::now();
+        let p = &self.params;
+        let now = Applied {
+            model_path: read_setting(&p.model_path),
+            score_path: read_setting(&p.score_path),
+            osc_target: read_setting(&p.osc_target),
+            osc_enabled: p.osc_enabled.value(),
+            jsonl_path: read_setting(&p.jsonl_path),
+            recording_jsonl: p.record.value(),
+        };
+        if first || now.model_path != self.applied.model_path {
+            // The engine is rebuilt on the next frame with the new model.
+            self.engine_choice = None;
+            self.engine = None;
+        }
+        if first || now.score_path != self.applied.score_path {
+            self.load_score(&now.score_path);
+        }
+        if first
+            || now.osc_target != self.applied.osc_target
+            || now.osc_enabled != self.applied.osc_enabled
+        {
+            self.osc = None;
+            let mut messages = self.shared.messages();
+            messages.osc_error.clear();
+            if now.osc_enabled {
+                match OscSender::connect(now.osc_target.trim()) {
+                    Ok(sender) => self.osc = Some(sender),
+                    Err(e) => messages.osc_error = e.to_string(),
+                }
+            }
+        }
+        if first
+            || now.jsonl_path != self.applied.jsonl_path
+            || now.recording_jsonl != self.applied.recording_jsonl
+        {
+            self.open_jsonl(&now.jsonl_path, now.recording_jsonl);
+        }
+        self.applied = now;
+    }
+
+    fn load_score(&mut self, path: &str) {
+        let path = path.trim();
+        let mut messages = self.shared.messages();
+        if path.is_empty() {
+            self.score = None;
+            messages.score = "no score loaded".into();
+            return;
+        }
+        match Score::load(Path::new(path)) {
+            Ok(score) => {
+                messages.score = format!("{path} ({:.0} beats)", score.length_beats);
+                self.score = Some(Arc::new(score));
+            }
+            Err(e) => {
+                self.score = None;
+                messages.score = format!("score not loaded: {e}");
+            }
+        }
+    }
+
+    fn open_jsonl(&mut self, path: &str, record: bool) {
+        if let Some(mut old) = self.jsonl.take() {
+            let _ = old.writer.flush();
+        }
+        let path = path.trim();
+        let mut messages = self.shared.messages();
+        messages.jsonl.clear();
+        if path.is_empty() || !record {
+            return;
+        }
+        match open_append(Path::new(path)) {
+            Ok(file) => {
+                self.jsonl = Some(JsonlStream {
+                    path: PathBuf::from(path),
+                    writer: JsonLinesWriter::new(BufWriter::new(file), CoordFrame::Pixels),
+                });
+                messages.jsonl = format!("streaming to {path}");
+            }
+            Err(e) => messages.jsonl = format!("cannot open {path}: {e}"),
+        }
+    }
+
+    /// Builds the engine for the current mode and settings if needed.
+    fn ensure_engine(&mut self, mode: Mode, smoothing: bool) {
+        let choice = EngineChoice { mode, smoothing };
+        if self.engine.is_some() && self.engine_choice == Some(choice) {
+            return;
+        }
+        let (engine, label) = crate::engine::build(choice, &self.applied.model_path, &self.shared);
+        self.shared.messages().model = label;
+        self.engine = Some(engine);
+        self.engine_choice = Some(choice);
+        self.mean_px = None;
+        self.shared
+            .status
+            .active_mode
+            .store(mode.index(), Ordering::Relaxed);
+    }
+
+    fn handle(&mut self, record: &FrameRecord) {
+        self.shared.status.frames_in.fetch_add(1, Ordering::Relaxed);
+        let mode = self.params.mode.value();
+        let smoothing = self.params.smoothing.value();
+        self.ensure_engine(mode, smoothing);
+        if record.is_restart() || mode != self.mode {
+            if let Some(engine) = self.engine.as_mut() {
+                engine.reset();
+            }
+            self.mean_px = None;
+            if self.jsonl.is_some() {
+                // Indices start over after a jump or loop: a new writer on the same file.
+                let (path, on) = (
+                    self.applied.jsonl_path.clone(),
+                    self.applied.recording_jsonl,
+                );
+                self.open_jsonl(&path, on);
+            }
+        }
+        let status = &self.shared.status;
+        self.mode = mode;
+        self.history[(self.history_count % HISTORY as u64) as usize] = *record;
+        self.history_count += 1;
+
+        let started = Instant::now();
+        let engine = self.engine.as_mut().expect("built above");
+        let out = match mode {
+            Mode::Anticipation => {
+                match &self.score {
+                    Some(score) => {
+                        score.future_frames(record.host_beats, record.tempo_bpm, &mut self.future)
+                    }
+                    None => self.future = [FrameInput::default(); FUTURE_FRAMES],
+                }
+                engine.push_anticipated(&record.input, &self.future)
+            }
+            Mode::Live | Mode::Procedural => engine.push_live(&record.input),
+        };
+        let elapsed_us = started.elapsed().as_secs_f32() * 1e6;
+        let mean = status.inference_mean_us.load(Ordering::Relaxed);
+        let mean = if mean == 0.0 {
+            elapsed_us
+        } else {
+            mean + (elapsed_us - mean) * 0.05
+        };
+        status.inference_mean_us.store(mean, Ordering::Relaxed);
+        if elapsed_us > status.inference_max_us.load(Ordering::Relaxed) {
+            status.inference_max_us.store(elapsed_us, Ordering::Relaxed);
+        }
+
+        if let Some(out) = out {
+            let plane = engine.image_plane();
+            self.publish(out.frames_behind, out.pixels, plane);
+        }
+        self.frames_since_status += 1;
+        let dropped = self.drops_base + self.receiver.dropped();
+        if self.frames_since_status >= STATUS_EVERY_FRAMES || dropped > self.drops_reported {
+            self.send_status();
+        }
+    }
+
+    /// The record `frames_behind` frames before the newest one.
+    fn record_behind(&self, frames_behind: usize) -> Option<&FrameRecord> {
+        if frames_behind as u64 >= self.history_count || frames_behind >= HISTORY {
+            return None;
+        }
+        let index = (self.history_count - 1 - frames_behind as u64) % HISTORY as u64;
+        Some(&self.history[index as usize])
+    }
+
+    /// Sends a pose to every output.
+    fn publish(&mut self, frames_behind: usize, pose_px: Pose, plane: ImagePlane) {
+        let Some(source) = self.record_behind(frames_behind).copied() else {
+            return;
+        };
+        let pose_px = self.scale_motion(pose_px);
+        let status = &self.shared.status;
+        status.poses_out.fetch_add(1, Ordering::Relaxed);
+
+        if self.shared.is_editor_open() {
+            self.publish_view(frames_behind, &source, pose_px, plane);
+        }
+
+        if let Some(osc) = self.osc.as_mut() {
+            let frame = OscFrame {
+                frame_index: source.frame_index,
+                host_time_s: source.host_time_s,
+                host_beats: source.host_beats,
+                pose_px,
+            };
+            match osc.send_frame(&frame, &plane) {
+                Ok(()) => {
+                    status.osc_sent.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    status.osc_errors.fetch_add(1, Ordering::Relaxed);
+                    self.shared.messages().osc_error = e.to_string();
+                }
+            }
+        }
+
+        let playing = source.flags & FLAG_PLAYING != 0;
+        if playing && self.params.record.value() {
+            let mut recording = self.shared.recording();
+            recording.insert(
+                source.frame_index,
+                RecordedFrame {
+                    host_time_s: source.host_time_s,
+                    host_beats: source.host_beats,
+                    pose_px,
+                },
+                plane,
+            );
+            status
+                .recorded_frames
+                .store(recording.len(), Ordering::Relaxed);
+            drop(recording);
+            if let Some(stream) = self.jsonl.as_mut() {
+                let mut frame = MotionFrame::new(source.frame_index, source.host_time_s, pose_px);
+                frame.beat = source.host_beats.is_finite().then_some(source.host_beats);
+                match stream.writer.write_frame(&frame) {
+                    Ok(()) => {
+                        status.jsonl_frames.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(e) => {
+                        self.shared.messages().jsonl = format!("{}: {e}", stream.path.display());
+                        if e.kind() != std::io::ErrorKind::InvalidInput {
+                            self.jsonl = None;
+                        }
+                    }
+                }
+            }
+        }
+        if self.pose_playing && !playing {
+            // The transport stopped and the last playing frame is out: flush and maybe export.
+            if let Some(stream) = self.jsonl.as_mut() {
+                let _ = stream.writer.flush();
+            }
+            if self.params.export_on_stop.load(Ordering::Relaxed) {
+                let path = read_setting(&self.params.export_path);
+                spawn_export(
+                    self.shared.clone(),
+                    PathBuf::from(path),
+                    self.export_source(),
+                );
+            }
+        }
+        self.pose_playing = playing;
+    }
+
+    /// Provenance written into exports.
+    fn export_source(&self) -> MotionSource {
+        export_source(&self.params, &self.shared)
+    }
+
+    /// Applies the motion-scale parameter around a running mean pose.
+    fn scale_motion(&mut self, pose: Pose) -> Pose {
+        let scale = self.params.motion_scale.value();
+        let mean = self.mean_px.get_or_insert(pose);
+        let alpha = 1.0 / MEAN_POSE_FRAMES;
+        let mut out = pose;
+        for j in 0..JOINT_COUNT {
+            for c in 0..2 {
+                let m = &mut mean.joints[j][c];
+                *m += (pose.joints[j][c] - *m) * alpha;
+                out.joints[j][c] = *m + (pose.joints[j][c] - *m) * scale;
+            }
+        }
+        out
+    }
+
+    /// Publishes the pose and the piano roll around its frame for the editor.
+    fn publish_view(
+        &self,
+        frames_behind: usize,
+        source: &FrameRecord,
+        pose_px: Pose,
+        plane: ImagePlane,
+    ) {
+        let mut view = EditorView {
+            valid: true,
+            pose_px,
+            plane,
+            frame_index: source.frame_index,
+            host_time_s: source.host_time_s,
+            host_beats: source.host_beats,
+            ..EditorView::default()
+        };
+        for slot in 0..ROLL_FRAMES {
+            // Offset of the roll slot from the pose's frame; negative = past.
+            let offset = slot as i64 - ROLL_NOW as i64;
+            let behind = frames_behind as i64 - offset;
+            if behind >= 0 {
+                if let Some(r) = self.record_behind(behind as usize) {
+                    view.roll_keys[slot] = r.input.keys_down.0;
+                    view.roll_metric[slot] = r.input.metric.row() as u8;
+                }
+            } else if self.mode == Mode::Anticipation {
+                let ahead = (-behind) as usize;
+                if ahead <= FUTURE_FRAMES {
+                    let f = &self.future[ahead - 1];
+                    view.roll_keys[slot] = f.keys_down.0;
+                    view.roll_metric[slot] = f.metric.row() as u8;
+                    view.roll_from_score[slot] = true;
+                }
+            }
+        }
+        self.shared.view.store(view);
+        self.shared.repaint.request_repaint();
+    }
+
+    /// Sends `/pianist/status`.
+    fn send_status(&mut self) {
+        self.frames_since_status = 0;
+        let status = &self.shared.status;
+        let dropped = self.drops_base + self.receiver.dropped();
+        self.drops_reported = dropped;
+        status.queue_dropped.store(dropped, Ordering::Relaxed);
+        let latency = status.latency_samples.load(Ordering::Relaxed);
+        let sent = status.osc_sent.load(Ordering::Relaxed);
+        let inference_ms = status.inference_mean_us.load(Ordering::Relaxed) / 1000.0;
+        if let Some(osc) = self.osc.as_mut() {
+            if let Err(e) = osc.send_status(dropped, sent, latency, inference_ms) {
+                self.shared.messages().osc_error = e.to_string();
+            }
+        }
+        let _ = self.sample_rate_hz;
+    }
+}
+
+/// Provenance for exports: the score and the model.
+pub fn export_source(params: &PianistParams, shared: &Shared) -> MotionSource {
+    let score = read_setting(&params.score_path);
+    MotionSource {
+        midi: (!score.trim().is_empty()).then_some(score),
+        model: Some(shared.messages().model.clone()),
+        generator: Some(format!(
+            "Skeleton Pianist plugin {}",
+            env!("CARGO_PKG_VERSION")
+        )),
+        extra: Default::default(),
+    }
+}
+
+/// Exports the recording on a short-lived thread, so neither the editor nor the worker waits
+/// for the disk; the result goes to the editor's messages.
+pub fn spawn_export(shared: Arc<Shared>, path: PathBuf, source: MotionSource) {
+    let spawned = std::thread::Builder::new()
+        .name("skeleton-pianist-export".into())
+        .spawn(move || {
+            let snapshot = shared.recording().clone();
+            let message = match snapshot.export(&path, &source) {
+                Ok(count) => {
+                    shared.recording().mark_exported();
+                    format!("exported {count} frames to {}", path.display())
+                }
+                Err(e) => format!("export failed: {e}"),
+            };
+            shared.messages().export = message;
+            shared.repaint.request_repaint();
+        });
+    if let Err(e) = spawned {
+        // NOTE: without a thread there is no export; say so rather than write on this thread.
+        nice_plug::nice_error!("cannot start the export thread: {e}");
+    }
+}
+
+/// True while the stall test hook's file exists.
+fn stalled() -> bool {
+    std::env::var_os(STALL_ENV).is_some_and(|p| Path::new(&p).exists())
+}
+
+fn open_append(path: &Path) -> std::io::Result<File> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+}
+
+fn empty_record() -> FrameRecord {
+    FrameRecord {
+        input: FrameInput::default(),
+        frame_index: 0,
+        position_samples: 0,
+        host_time_s: 0.0,
+        host_beats: f64::NAN,
+        tempo_bpm: f64::NAN,
+        flags: 0,
+    }
+}
