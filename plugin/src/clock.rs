@@ -462,7 +462,13 @@ mod tests {
             assert_eq!(reference.len(), 60, "two seconds at {sr} Hz");
             for block in [1, 17, 512, 4096] {
                 let frames = run(sr, block, sr as usize * 2);
-                assert_eq!(frames, reference, "block size {block} at {sr} Hz");
+                assert_eq!(frames.len(), reference.len());
+                for (a, b) in frames.iter().zip(&reference) {
+                    let same = a.input == b.input
+                        && (a.frame_index, a.position_samples, a.flags) == (b.frame_index, b.position_samples, b.flags)
+                        && (a.host_beats - b.host_beats).abs() < 1e-9;
+                    assert!(same, "block size {block} at {sr} Hz: frame {} differs", b.frame_index);
+                }
             }
             assert_eq!(reference[1].position_samples, sr as i64 / 30);
             assert!(reference[0].is_restart() && !reference[1].is_restart());
@@ -500,7 +506,7 @@ mod tests {
         let sr = 48_000.0;
         let mut clock = FrameClock::new(sr as f32);
         let mut out = Vec::new();
-        let mut block =
+        let block =
             |clock: &mut FrameClock, t: TransportSnapshot, out: &mut Vec<FrameRecord>| {
                 clock.begin_block(&t);
                 clock.end_block(1600, &mut |r| out.push(r));

@@ -161,7 +161,7 @@ impl PassThroughDelay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nice_plug::prelude::*;
+    use nice_plug::midi::{Channel, Key, VoiceID};
 
     fn note_on(timing: u32) -> NoteEvent<()> {
         NoteEvent::NoteOn {
