@@ -465,9 +465,14 @@ mod tests {
                 assert_eq!(frames.len(), reference.len());
                 for (a, b) in frames.iter().zip(&reference) {
                     let same = a.input == b.input
-                        && (a.frame_index, a.position_samples, a.flags) == (b.frame_index, b.position_samples, b.flags)
+                        && (a.frame_index, a.position_samples, a.flags)
+                            == (b.frame_index, b.position_samples, b.flags)
                         && (a.host_beats - b.host_beats).abs() < 1e-9;
-                    assert!(same, "block size {block} at {sr} Hz: frame {} differs", b.frame_index);
+                    assert!(
+                        same,
+                        "block size {block} at {sr} Hz: frame {} differs",
+                        b.frame_index
+                    );
                 }
             }
             assert_eq!(reference[1].position_samples, sr as i64 / 30);
@@ -506,11 +511,10 @@ mod tests {
         let sr = 48_000.0;
         let mut clock = FrameClock::new(sr as f32);
         let mut out = Vec::new();
-        let block =
-            |clock: &mut FrameClock, t: TransportSnapshot, out: &mut Vec<FrameRecord>| {
-                clock.begin_block(&t);
-                clock.end_block(1600, &mut |r| out.push(r));
-            };
+        let block = |clock: &mut FrameClock, t: TransportSnapshot, out: &mut Vec<FrameRecord>| {
+            clock.begin_block(&t);
+            clock.end_block(1600, &mut |r| out.push(r));
+        };
         block(&mut clock, playing_at(0, sr, 120.0), &mut out);
         block(&mut clock, playing_at(1600, sr, 120.0), &mut out);
         // Seek.
