@@ -15,6 +15,7 @@ pub mod chainer;
 pub mod compose;
 pub mod frames;
 pub mod generate;
+pub mod hands;
 pub mod motion;
 pub mod procedural;
 pub mod window;

@@ -1,1 +1,1541 @@
-//! Procedural performer (being written).
+//! Procedural performer: plausible upper-body pianist motion from notes and beats, without a
+//! network. It makes training data when no recordings exist, and it is a generation mode of
+//! its own, live in the plugin included: [`ProceduralPerformer::step`] runs frame by frame,
+//! causally, with whatever lookahead the caller has, on fixed-size state, and never allocates.
+//!
+//! Poses are in pixels on the authors' 720x480 image plane (x right, y down, camera at the
+//! player's left front), calibrated against the authors' model outputs (see the constants).
+//! In this view the player's right hand is at the image left, and the keyboard runs from the
+//! low keys at the lower right toward the high keys at the upper left.
+//!
+//! Rules, applied every 1/30 s frame:
+//!
+//! 1. **Hands.** Each key belongs to a hand ([`crate::hands`]: by part or by pitch with
+//!    hysteresis; live, a streaming [`HandSplitter`] assigns each onset as it arrives).
+//! 2. **Keyboard position.** A hand aims its wrist over the centre of the keys it holds,
+//!    through the pitch-to-pixel map [`wrist_over_key_px`]. When its next onset is known
+//!    (lookahead) it moves toward it ahead of time: a free hand at once, a hand still holding
+//!    keys progressively over the last [`Style::anticipation_s`].
+//! 3. **Lift and strike.** Before a known onset the wrist lifts (more for louder notes);
+//!    at the onset it strikes down with a depth scaled by velocity and [`Style::amplitude`],
+//!    rests on the keys while they are held and hovers just above them once released.
+//! 4. **Rest.** A hand with nothing held, nothing struck for [`Style::rest_after_s`] and no
+//!    onset within the lookahead drops to its rest position in the lap; with both hands
+//!    resting the torso sits back and stops swaying.
+//! 5. **Arms.** Elbows come from two-link inverse kinematics from the shoulder to the wrist
+//!    with fixed upper-arm and forearm lengths, taking the bend seen in every frame of the
+//!    reference (the elbow on the +x side of the shoulder-wrist line: elbows out and back
+//!    from this camera). A wrist target out of reach is pulled in along the arm.
+//! 6. **Torso.** The neck and shoulders lean toward the playing hands by [`Style::lean`]
+//!    times the hands' displacement from their neutral place, and into loud, busy passages
+//!    (a running mean of onset density times velocity); each shoulder is also pulled a little
+//!    toward its own wrist and follows its strikes. The near (left) side moves more.
+//! 7. **Beat.** The body sways side to side, switching side on beats (at most every
+//!    `SWAY_MIN_FLIP_S`; on a slow timer when no beats are given), by [`Style::sway_px`].
+//! 8. **Head.** The nose follows the torso, and nods forward and down on downbeats (full
+//!    [`Style::nod_px`]), strong onsets (louder than the running mean, or big chords) and, a
+//!    little, on other beats.
+//! 9. **Dynamics.** Every target is followed by a second-order spring-damper (natural
+//!    frequency times [`Style::agility`], damping ratio times [`Style::damping`]) integrated
+//!    at a fixed 1/30 s step, so motion is smooth and slightly springy.
+//! 10. **Individuality.** A seed (ChaCha8) varies body proportions, where the player sits,
+//!     the gains of the style and slow postural drift; the same seed and input give
+//!     bit-identical output, and [`ProceduralPerformer::reset`] replays it.
+//!
+//! The sustain pedal moves no joint of the upper body and is ignored.
+
+use std::f32::consts::TAU;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::frames::{FrameInput, KeySet};
+use crate::hands::{assign_hands, handed_frames, Hand, HandSplitter, HandedFrame};
+use crate::metric::{Beat, MetricClass};
+use crate::notes::{Note, FPS};
+use crate::skeleton::{joint, Pose, JOINT_COUNT};
+
+/// Fixed time step of the dynamics: one video frame.
+pub const FRAME_DT_S: f32 = (1.0 / FPS) as f32;
+
+/// Upcoming frames [`ProceduralPerformer::step`] looks at (1 s); later ones are ignored.
+pub const MAX_LOOKAHEAD_FRAMES: usize = 30;
+
+/// Lookahead [`perform`] gives the performer: 15 frames, 0.5 s.
+pub const PERFORM_LOOKAHEAD_FRAMES: usize = 15;
+
+/// Canvas width of the authors' image plane.
+pub const CANVAS_WIDTH_PX: f32 = 720.0;
+
+/// Canvas height of the authors' image plane.
+pub const CANVAS_HEIGHT_PX: f32 = 480.0;
+
+/// Mean pose of the authors' model over their four example pieces, the average of the
+/// per-piece means of `reference/{Bach_FrenchSuite_1, Beethoven_No31_Op110_Ch1,
+/// Mozart_K545_Ch2, song_wo_words}/pixels_eval.npy`, frames 30..n-30, OpenPose order.
+pub const REFERENCE_MEAN_POSE_PX: [[f32; 2]; JOINT_COUNT] = [
+    [318.75, 131.10],
+    [384.28, 195.48],
+    [327.28, 192.20],
+    [298.08, 300.40],
+    [242.00, 354.20],
+    [440.18, 196.43],
+    [432.28, 358.00],
+    [313.38, 390.03],
+];
+
+/// Neutral pose of the head and torso relative to [`REFERENCE_MEAN_POSE_PX`]. Nods, strikes
+/// and leaning into loud passages all push one way, so the neutral pose sits this far from
+/// the reference mean for the mean of [`perform`] over the four pieces to come out on it
+/// (tuned by the calibration test; arm joints unused).
+const NEUTRAL_CORRECTION_PX: [[f32; 2]; JOINT_COUNT] = [
+    [1.4, -9.8],
+    [-0.7, -3.4],
+    [-0.3, -2.6],
+    [0.0, 0.0],
+    [0.0, 0.0],
+    [-1.6, -4.1],
+    [0.0, 0.0],
+    [0.0, 0.0],
+];
+
+/// Upper-arm and forearm lengths `[upper, fore]` per hand `[left, right]`: the mean 2D limb
+/// lengths in the same reference frames (left 164/158/167/158 and 126/123/127/121 px, right
+/// 113/110/117/111 and 81/86/79/75 px). The left arm is nearer the camera, hence longer.
+pub const ARM_LENGTHS_PX: [[f32; 2]; 2] = [[163.2, 124.4], [113.0, 80.3]];
+
+/// Image displacement per semitone along the keyboard: higher keys lie to the image left
+/// and farther up. Regressing each reference wrist's x and y on the highest (right wrist)
+/// and lowest (left wrist) key around the frame gives -2.4..-3.3 px in x and -0.6..-1.6 px
+/// in y per semitone; a regression on such noisy key extremes underestimates the slope, and
+/// the top of that range reproduces the reference wrist spreads.
+pub const KEY_STEP_PX: [f32; 2] = [-3.3, -1.5];
+
+/// Pitch each hand `[left, right]` is over at its neutral wrist position: the mean pitch of
+/// each hand's notes by [`assign_hands`] over the four reference pieces (left
+/// 54.8/57.9/59.9/59.3, right 71.7/75.6/73.3/66.0).
+const NEUTRAL_PITCH: [f32; 2] = [58.0, 71.7];
+
+/// Wrist position `[left, right]` over [`NEUTRAL_PITCH`]: the reference mean wrists plus a
+/// correction, tuned so that [`perform`] on the four reference pieces reproduces
+/// [`REFERENCE_MEAN_POSE_PX`] on average despite the lopsided lift, strike and rest.
+const NEUTRAL_WRIST_PX: [[f32; 2]; 2] = [[305.4, 386.0], [241.8, 354.3]];
+
+/// Rest position of each wrist `[left, right]` relative to its neutral position: hands
+/// dropped toward the lap, nearer the body. The reference has no rest (its model output in
+/// long silences is meaningless), so this is placed by hand, within reach of the arms.
+const REST_OFFSET_PX: [[f32; 2]; 2] = [[30.0, 18.0], [25.0, 12.0]];
+
+/// How much of the torso displacement (lean and sway) each joint takes: the head more than
+/// the neck, the near (left) shoulder more than the far one, as in the reference, where the
+/// left shoulder follows the hands about 1.5 times as much as the right.
+const TORSO_GAIN: [f32; JOINT_COUNT] = [1.3, 1.0, 0.75, 0.0, 0.0, 1.25, 0.0, 0.0];
+
+/// Vertical lean per horizontal lean: the reference neck follows the hands' x by 0.3..0.8
+/// and their y by about 0.25.
+const LEAN_Y_RATIO: f32 = 0.6;
+/// Share of its own wrist's displacement that pulls each shoulder.
+const SHOULDER_PULL: f32 = 0.1;
+/// Torso displacement when both hands rest: sitting back, away from the keyboard.
+const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
+/// Torso displacement per unit of playing intensity: leaning into loud, busy passages,
+/// toward the keyboard (image left and down), at the default lean.
+const INTENSITY_LEAN_PX: [f32; 2] = [-10.0, 5.0];
+/// Intensity 1 is this many onsets per second at full velocity.
+const INTENSITY_ONSETS_PER_S: f32 = 8.0;
+/// Time constant of the intensity's running mean, s.
+const INTENSITY_TIME_S: f32 = 1.0;
+/// Highest intensity that still leans further.
+const INTENSITY_MAX: f32 = 2.0;
+/// Share of its wrist's lift and strike that each shoulder follows.
+const SHOULDER_LIFT_SHARE: f32 = 0.3;
+/// Direction of a nod: forward (toward the keyboard, image left) and down.
+const NOD_DIR: [f32; 2] = [-0.3, 0.954];
+/// Extra head turn toward the playing hands, per px of their displacement.
+const HEAD_LOOK: f32 = 0.15;
+
+/// Strike depth at full velocity and amplitude 1, px down.
+const STRIKE_DEPTH_PX: f32 = 9.0;
+/// Lift before an onset at full velocity and amplitude 1, px up.
+const LIFT_HEIGHT_PX: f32 = 10.0;
+/// Hover height of a hand over keys it has released, px.
+const HOVER_PX: f32 = 3.0;
+/// Depth a hand rests at on keys it holds, px.
+const KEY_CONTACT_PX: f32 = 1.5;
+/// Frames the strike target is held after an onset.
+const PRESS_FRAMES: u8 = 2;
+/// Share of the anticipation time over which the wrist lifts before a known onset.
+const LIFT_SHARE: f32 = 0.6;
+
+/// Spring natural frequencies (Hz) and damping ratios, before the style's multipliers.
+const WRIST_HZ: f32 = 3.0;
+const WRIST_ZETA: f32 = 0.85;
+const LIFT_HZ: f32 = 6.0;
+const LIFT_ZETA: f32 = 0.45;
+const TORSO_HZ: f32 = 0.7;
+const TORSO_ZETA: f32 = 1.0;
+const SWAY_HZ: f32 = 0.9;
+const SWAY_ZETA: f32 = 0.8;
+const NOD_HZ: f32 = 1.8;
+const NOD_ZETA: f32 = 0.5;
+/// Integration substeps per frame, so stiff springs stay stable at 1/30 s.
+const SUBSTEPS: usize = 4;
+
+/// Shortest time between two sway flips, s: fast beats flip every other beat or so.
+const SWAY_MIN_FLIP_S: f32 = 0.55;
+/// Without beats for this long the sway runs on its own timer, s.
+const SWAY_NO_BEAT_S: f32 = 3.0;
+/// Period of the sway timer without beats, s (one flip per period).
+const SWAY_TIMER_S: f32 = 1.2;
+/// Strength of a sway flip on a downbeat and on another beat.
+const SWAY_STRENGTH: [f32; 2] = [1.0, 0.75];
+
+/// Nod strength on a downbeat, a strong onset and another beat.
+const NOD_STRENGTH: [f32; 3] = [1.0, 0.7, 0.5];
+/// Frames a nod target is held.
+const NOD_HOLD_FRAMES: u8 = 7;
+/// Shortest time between two nods, s.
+const NOD_MIN_GAP_S: f32 = 0.3;
+/// An onset this much louder than the running mean velocity is strong.
+const STRONG_ONSET_MARGIN: f32 = 12.0;
+/// Onsets in one frame that make a strong chord (when not softer than the mean).
+const STRONG_CHORD_NOTES: usize = 3;
+/// Rate of the running mean of onset velocities, per onset frame.
+const VELOCITY_MEAN_RATE: f32 = 0.1;
+
+/// Slow postural drift (Ornstein-Uhlenbeck): standard deviation px and time constant s,
+/// for the head, the torso and each wrist.
+const DRIFT: [(f32, f32); 3] = [(6.0, 1.2), (4.0, 2.0), (2.0, 0.5)];
+
+/// Seeded variation: body proportions (share), where the player sits (px), where the
+/// keyboard is relative to the player (px), style gains (share), spring frequencies (share).
+const VARY_SCALE: f32 = 0.03;
+const VARY_SEAT_PX: [f32; 2] = [4.0, 3.0];
+const VARY_KEYBOARD_PX: [f32; 2] = [5.0, 3.0];
+const VARY_GAIN: f32 = 0.12;
+const VARY_FREQ: f32 = 0.08;
+
+/// Joints of each arm `[left, right]`: shoulder, elbow, wrist.
+const ARM_JOINTS: [[usize; 3]; 2] = [
+    [joint::LEFT_SHOULDER, joint::LEFT_ELBOW, joint::LEFT_WRIST],
+    [
+        joint::RIGHT_SHOULDER,
+        joint::RIGHT_ELBOW,
+        joint::RIGHT_WRIST,
+    ],
+];
+
+/// The keyboard line under a (fractional) pitch, px: midway between where the two wrists
+/// would be over that pitch (the far, right hand appears higher and farther left than the
+/// near hand on the same key).
+pub fn keyboard_point_px(pitch: f32) -> [f32; 2] {
+    scale(
+        add(
+            wrist_over_key_px(Hand::Left, pitch),
+            wrist_over_key_px(Hand::Right, pitch),
+        ),
+        0.5,
+    )
+}
+
+/// Where a hand's wrist is when the hand is centred over a pitch, px (before the seeded
+/// variation of a performer): [`KEY_STEP_PX`] per semitone from its neutral position.
+pub fn wrist_over_key_px(hand: Hand, pitch: f32) -> [f32; 2] {
+    let h = hand.index();
+    add(
+        NEUTRAL_WRIST_PX[h],
+        scale(KEY_STEP_PX, pitch - NEUTRAL_PITCH[h]),
+    )
+}
+
+/// How a performer moves: the parameters that make distinct players.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Style {
+    /// Scale of the wrist lift before onsets and the strike depth (1 = calibrated).
+    pub amplitude: f32,
+    /// Torso lean toward the hands: px of neck displacement per px of hand displacement.
+    pub lean: f32,
+    /// Head nod on a downbeat, px.
+    pub nod_px: f32,
+    /// Side-to-side sway with the beat, px each way.
+    pub sway_px: f32,
+    /// Multiplier of every spring's natural frequency: higher is quicker, more agile motion.
+    pub agility: f32,
+    /// Multiplier of every spring's damping ratio: lower is bouncier.
+    pub damping: f32,
+    /// How early a hand moves toward and lifts before a known onset, s.
+    pub anticipation_s: f32,
+    /// Idle time after which a hand goes to rest, s.
+    pub rest_after_s: f32,
+}
+
+impl Default for Style {
+    /// A moderate player: the calibrated middle between [`Style::calm`] and
+    /// [`Style::expressive`].
+    fn default() -> Self {
+        Style {
+            amplitude: 1.0,
+            lean: 0.65,
+            nod_px: 30.0,
+            sway_px: 12.0,
+            agility: 1.0,
+            damping: 1.0,
+            anticipation_s: 0.25,
+            rest_after_s: 1.5,
+        }
+    }
+}
+
+impl Style {
+    /// Names of the presets, as [`Style::preset`] takes them.
+    pub const PRESET_NAMES: [&'static str; 3] = ["calm", "default", "expressive"];
+
+    /// A quiet, economical player: small strikes, little lean, nod and sway, soft springs.
+    pub fn calm() -> Self {
+        Style {
+            amplitude: 0.65,
+            lean: 0.4,
+            nod_px: 13.0,
+            sway_px: 6.0,
+            agility: 0.8,
+            damping: 1.25,
+            anticipation_s: 0.3,
+            rest_after_s: 2.0,
+        }
+    }
+
+    /// A demonstrative player: big strikes, strong lean, deep nods, wide sway, quick and
+    /// bouncy springs.
+    pub fn expressive() -> Self {
+        Style {
+            amplitude: 1.4,
+            lean: 0.85,
+            nod_px: 36.0,
+            sway_px: 17.0,
+            agility: 1.25,
+            damping: 0.75,
+            anticipation_s: 0.2,
+            rest_after_s: 1.2,
+        }
+    }
+
+    /// A preset by name (one of [`Style::PRESET_NAMES`]).
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "calm" => Some(Self::calm()),
+            "default" => Some(Self::default()),
+            "expressive" => Some(Self::expressive()),
+            _ => None,
+        }
+    }
+
+    /// The style with every parameter clamped to a range the dynamics stay stable in (a
+    /// non-finite value takes the default's), so host-automated values cannot break poses.
+    pub fn sanitized(&self) -> Self {
+        let d = Style::default();
+        let fix = |v: f32, default: f32, lo: f32, hi: f32| {
+            if v.is_finite() {
+                v.clamp(lo, hi)
+            } else {
+                default
+            }
+        };
+        Style {
+            amplitude: fix(self.amplitude, d.amplitude, 0.0, 3.0),
+            lean: fix(self.lean, d.lean, 0.0, 1.5),
+            nod_px: fix(self.nod_px, d.nod_px, 0.0, 60.0),
+            sway_px: fix(self.sway_px, d.sway_px, 0.0, 40.0),
+            agility: fix(self.agility, d.agility, 0.25, 2.5),
+            damping: fix(self.damping, d.damping, 0.2, 3.0),
+            anticipation_s: fix(self.anticipation_s, d.anticipation_s, 0.0, 1.0),
+            rest_after_s: fix(self.rest_after_s, d.rest_after_s, 0.1, 30.0),
+        }
+    }
+}
+
+/// A second-order spring-damper on a 2D point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Spring {
+    /// Current position.
+    pos: [f32; 2],
+    /// Current velocity per second.
+    vel: [f32; 2],
+}
+
+impl Spring {
+    fn at(pos: [f32; 2]) -> Self {
+        Spring { pos, vel: [0.0; 2] }
+    }
+
+    /// One frame toward `target` (semi-implicit Euler in [`SUBSTEPS`] substeps).
+    fn step(&mut self, target: [f32; 2], freq_hz: f32, zeta: f32) {
+        let w = TAU * freq_hz;
+        let h = FRAME_DT_S / SUBSTEPS as f32;
+        for _ in 0..SUBSTEPS {
+            for ((pos, vel), goal) in self.pos.iter_mut().zip(self.vel.iter_mut()).zip(target) {
+                let accel = w * w * (goal - *pos) - 2.0 * zeta * w * *vel;
+                *vel += accel * h;
+                *pos += *vel * h;
+            }
+        }
+    }
+}
+
+/// What a performer's seed fixed: its body, seat and personal gains.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Body {
+    /// Neutral (playing, upright) pose of the torso and head joints; arms unused.
+    neutral_px: [[f32; 2]; JOINT_COUNT],
+    /// Arm lengths `[upper, fore]` per hand.
+    arm_px: [[f32; 2]; 2],
+    /// Shift of every keyboard position, px.
+    keyboard_shift_px: [f32; 2],
+    /// Neutral wrist position per hand (over its reference pitch), px.
+    neutral_wrist_px: [[f32; 2]; 2],
+    /// Rest wrist position per hand, px.
+    rest_wrist_px: [[f32; 2]; 2],
+    /// Multipliers of the style's lean, nod and sway.
+    gain: [f32; 3],
+    /// Multiplier of the spring frequencies.
+    freq: f32,
+}
+
+impl Body {
+    fn new(rng: &mut ChaCha8Rng) -> Self {
+        let mut u = || rng.random_range(-1.0f32..=1.0);
+        let body_scale = 1.0 + VARY_SCALE * u();
+        let seat = [VARY_SEAT_PX[0] * u(), VARY_SEAT_PX[1] * u()];
+        let keyboard_shift_px = [VARY_KEYBOARD_PX[0] * u(), VARY_KEYBOARD_PX[1] * u()];
+        let gain = [
+            1.0 + VARY_GAIN * u(),
+            1.0 + VARY_GAIN * u(),
+            1.0 + VARY_GAIN * u(),
+        ];
+        let freq = 1.0 + VARY_FREQ * u();
+        let neck = REFERENCE_MEAN_POSE_PX[joint::NECK];
+        let mut neutral_px = REFERENCE_MEAN_POSE_PX;
+        for (xy, correction) in neutral_px.iter_mut().zip(NEUTRAL_CORRECTION_PX) {
+            for c in 0..2 {
+                xy[c] = neck[c] + (xy[c] + correction[c] - neck[c]) * body_scale + seat[c];
+            }
+        }
+        let mut arm_px = ARM_LENGTHS_PX;
+        for lengths in arm_px.iter_mut() {
+            for l in lengths.iter_mut() {
+                *l *= body_scale;
+            }
+        }
+        let mut neutral_wrist_px = [[0.0; 2]; 2];
+        let mut rest_wrist_px = [[0.0; 2]; 2];
+        for h in 0..2 {
+            for c in 0..2 {
+                neutral_wrist_px[h][c] = NEUTRAL_WRIST_PX[h][c] + keyboard_shift_px[c] + seat[c];
+                rest_wrist_px[h][c] = NEUTRAL_WRIST_PX[h][c] + REST_OFFSET_PX[h][c] + seat[c];
+            }
+        }
+        Body {
+            neutral_px,
+            arm_px,
+            keyboard_shift_px: add(keyboard_shift_px, seat),
+            neutral_wrist_px,
+            rest_wrist_px,
+            gain,
+            freq,
+        }
+    }
+}
+
+/// A hand's motion state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct HandState {
+    /// Pitch the hand is over or heading to (kept while idle).
+    pitch: f32,
+    /// Frames since the hand last held or struck a key.
+    idle_frames: u32,
+    /// True while the hand is at (or going to) rest.
+    resting: bool,
+    /// Wrist position over the keyboard (or at rest), without lift.
+    wrist: Spring,
+    /// Lift and strike offset of the wrist (image y; negative = up).
+    lift: Spring,
+    /// Frames left holding the strike.
+    press_frames: u8,
+    /// Depth of the current strike, px.
+    press_depth_px: f32,
+}
+
+/// What one hand does in the current frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct HandNow {
+    /// Keys down or struck.
+    keys: KeySet,
+    /// Keys struck.
+    onsets: usize,
+    /// Loudest strike velocity (0 = none).
+    velocity: u8,
+    /// Sum of the strike velocities over 127.
+    loudness: f32,
+}
+
+/// A hand's next known onset.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct NextOnset {
+    /// Frames from now (1 = the next frame).
+    frames_ahead: u32,
+    /// Centre pitch of the struck keys.
+    pitch: f32,
+    /// Loudest velocity.
+    velocity: u8,
+}
+
+/// A streaming procedural pianist: one [`Pose`] per frame from the frame's keys and beats.
+///
+/// Fixed-size state; [`ProceduralPerformer::step`] and [`ProceduralPerformer::step_handed`]
+/// never allocate, so it runs on a plugin worker thread.
+#[derive(Clone, Debug)]
+pub struct ProceduralPerformer {
+    /// The style, sanitized.
+    style: Style,
+    /// The seed, kept for [`ProceduralPerformer::reset`].
+    seed: u64,
+    /// Source of the per-frame variation (postural drift, nod depths).
+    rng: ChaCha8Rng,
+    /// Body, seat and gains the seed fixed.
+    body: Body,
+    /// Frames stepped since creation or reset.
+    frame_index: u64,
+    /// Live hand assignment of [`ProceduralPerformer::step`].
+    splitter: HandSplitter,
+    /// Per hand `[left, right]`.
+    hands: [HandState; 2],
+    /// Torso lean displacement.
+    torso: Spring,
+    /// Beat sway displacement.
+    sway: Spring,
+    /// Side of the sway target (+1 / -1).
+    sway_side: f32,
+    /// Strength of the current sway side.
+    sway_strength: f32,
+    /// Frames since the last sway flip.
+    frames_since_flip: u32,
+    /// Frames since the last beat of the metric input.
+    frames_since_beat: u32,
+    /// Head nod displacement along [`NOD_DIR`] (in `pos[0]`).
+    nod: Spring,
+    /// Current nod target, px.
+    nod_target_px: f32,
+    /// Frames left holding the nod target.
+    nod_hold: u8,
+    /// Frames since the last nod.
+    frames_since_nod: u32,
+    /// Running mean of onset velocities.
+    velocity_mean: f32,
+    /// Running mean of onset density times velocity (1 = [`INTENSITY_ONSETS_PER_S`] loud).
+    intensity: f32,
+    /// Postural drift: head, torso, left wrist, right wrist.
+    drift: [[f32; 2]; 4],
+}
+
+impl ProceduralPerformer {
+    /// A performer with a style and a seed; it starts with both hands at rest.
+    pub fn new(style: Style, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let body = Body::new(&mut rng);
+        let sway_side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+        let hand = |h: usize| HandState {
+            pitch: NEUTRAL_PITCH[h],
+            idle_frames: u32::MAX / 2,
+            resting: true,
+            wrist: Spring::at(body.rest_wrist_px[h]),
+            lift: Spring::at([0.0; 2]),
+            press_frames: 0,
+            press_depth_px: 0.0,
+        };
+        ProceduralPerformer {
+            style: style.sanitized(),
+            seed,
+            rng,
+            body,
+            frame_index: 0,
+            splitter: HandSplitter::new(),
+            hands: [hand(0), hand(1)],
+            torso: Spring::at(REST_SIT_BACK_PX),
+            sway: Spring::at([0.0; 2]),
+            sway_side,
+            sway_strength: 0.0,
+            frames_since_flip: 0,
+            frames_since_beat: u32::MAX / 2,
+            nod: Spring::at([0.0; 2]),
+            nod_target_px: 0.0,
+            nod_hold: 0,
+            frames_since_nod: u32::MAX / 2,
+            velocity_mean: 64.0,
+            intensity: 0.0,
+            drift: [[0.0; 2]; 4],
+        }
+    }
+
+    /// Back to the state of [`ProceduralPerformer::new`] with the same style and seed, so
+    /// the same input replays the same poses (transport jump, new piece).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.style, self.seed);
+    }
+
+    /// The style in use (sanitized).
+    pub fn style(&self) -> Style {
+        self.style
+    }
+
+    /// Changes the style from the next frame on, keeping the motion state.
+    pub fn set_style(&mut self, style: Style) {
+        self.style = style.sanitized();
+    }
+
+    /// This performer's arm lengths `[upper, fore]` for a hand, px.
+    pub fn arm_lengths_px(&self, hand: Hand) -> [f32; 2] {
+        self.body.arm_px[hand.index()]
+    }
+
+    /// This performer's rest position of a wrist, px.
+    pub fn rest_wrist_px(&self, hand: Hand) -> [f32; 2] {
+        self.body.rest_wrist_px[hand.index()]
+    }
+
+    /// One live frame: hands come from the built-in streaming [`HandSplitter`]. `upcoming`
+    /// holds the known future frames in order (empty when playing live without lookahead);
+    /// at most [`MAX_LOOKAHEAD_FRAMES`] are looked at. Does not allocate.
+    pub fn step(&mut self, frame: &FrameInput, upcoming: &[FrameInput]) -> Pose {
+        let time_s = self.frame_index as f64 / FPS;
+        let left = self.splitter.assign_frame(time_s, frame);
+        let now = hands_now(frame, left);
+        // A copy of the splitter runs ahead, leaving the live one untouched.
+        let mut ahead = self.splitter;
+        let mut next = [None; 2];
+        for (k, future) in upcoming.iter().take(MAX_LOOKAHEAD_FRAMES).enumerate() {
+            let left = ahead.assign_frame(time_s + (k + 1) as f64 / FPS, future);
+            note_next(&mut next, k, future, left);
+            if next.iter().all(Option::is_some) {
+                break;
+            }
+        }
+        self.advance(now, next, frame.metric)
+    }
+
+    /// One frame with the hands already known (e.g. from [`assign_hands`] over the whole
+    /// file); otherwise as [`ProceduralPerformer::step`]. Does not allocate.
+    pub fn step_handed(&mut self, frame: &HandedFrame, upcoming: &[HandedFrame]) -> Pose {
+        let now = hands_now(&frame.frame, frame.left_keys);
+        let mut next = [None; 2];
+        for (k, future) in upcoming.iter().take(MAX_LOOKAHEAD_FRAMES).enumerate() {
+            note_next(&mut next, k, &future.frame, future.left_keys);
+            if next.iter().all(Option::is_some) {
+                break;
+            }
+        }
+        self.advance(now, next, frame.frame.metric)
+    }
+
+    /// The motion rules of the module doc, for one frame.
+    fn advance(
+        &mut self,
+        now: [HandNow; 2],
+        next: [Option<NextOnset>; 2],
+        metric: MetricClass,
+    ) -> Pose {
+        self.frame_index += 1;
+        let style = self.style;
+        let body = self.body;
+        let freq = style.agility * body.freq;
+        let zeta = style.damping;
+
+        // Hands: keyboard target, rest, lift and strike.
+        for (h, hand) in self.hands.iter_mut().enumerate() {
+            let now = now[h];
+            let active = !now.keys.is_empty();
+            hand.idle_frames = if active {
+                0
+            } else {
+                hand.idle_frames.saturating_add(1)
+            };
+            if let Some((lo, hi)) = key_range(now.keys) {
+                hand.pitch = 0.5 * (lo as f32 + hi as f32);
+            }
+            let next_in_s = next[h].map(|n| n.frames_ahead as f32 * FRAME_DT_S);
+            if let (Some(n), Some(t)) = (next[h], next_in_s) {
+                let share = if active {
+                    (1.0 - t / style.anticipation_s.max(FRAME_DT_S)).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                hand.pitch += share * (n.pitch - hand.pitch);
+            }
+            hand.resting = !active
+                && next[h].is_none()
+                && hand.idle_frames as f32 * FRAME_DT_S >= style.rest_after_s;
+            if now.onsets > 0 {
+                hand.press_frames = PRESS_FRAMES;
+                hand.press_depth_px =
+                    STRIKE_DEPTH_PX * style.amplitude * (0.25 + 0.75 * now.velocity as f32 / 127.0);
+            }
+            let lift_window_s = LIFT_SHARE * style.anticipation_s;
+            let lift_y = if hand.resting {
+                0.0
+            } else if hand.press_frames > 0 {
+                hand.press_frames -= 1;
+                hand.press_depth_px
+            } else if let Some(n) =
+                next[h].filter(|_| next_in_s.is_some_and(|t| t <= lift_window_s))
+            {
+                -LIFT_HEIGHT_PX * style.amplitude * (0.35 + 0.65 * n.velocity as f32 / 127.0)
+            } else if active {
+                KEY_CONTACT_PX * style.amplitude
+            } else {
+                -HOVER_PX * style.amplitude
+            };
+            let target = if hand.resting {
+                body.rest_wrist_px[h]
+            } else {
+                add(
+                    wrist_over_key_px(Hand::BOTH[h], hand.pitch),
+                    body.keyboard_shift_px,
+                )
+            };
+            hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
+            hand.lift
+                .step([0.0, lift_y], LIFT_HZ * freq, LIFT_ZETA * zeta);
+        }
+        let playing = self.hands.iter().any(|h| !h.resting);
+
+        // Torso lean toward the playing hands; sitting back when both rest.
+        let mut hand_offset = [0.0f32; 2];
+        let mut playing_hands = 0.0;
+        for (h, hand) in self.hands.iter().enumerate() {
+            if !hand.resting {
+                hand_offset = add(hand_offset, sub(hand.wrist.pos, body.neutral_wrist_px[h]));
+                playing_hands += 1.0;
+            }
+        }
+        if playing_hands > 0.0 {
+            hand_offset = scale(hand_offset, 1.0 / playing_hands);
+        }
+        let lean = style.lean * body.gain[0];
+        let loudness = now[0].loudness + now[1].loudness;
+        self.intensity += (loudness * FPS as f32 / INTENSITY_ONSETS_PER_S - self.intensity)
+            * (FRAME_DT_S / INTENSITY_TIME_S);
+        let lean_into = self.intensity.min(INTENSITY_MAX) * lean / Style::default().lean;
+        let resting_share = (2.0 - playing_hands) / 2.0;
+        let torso_target = [
+            lean * hand_offset[0]
+                + lean_into * INTENSITY_LEAN_PX[0]
+                + resting_share * REST_SIT_BACK_PX[0],
+            LEAN_Y_RATIO * lean * hand_offset[1]
+                + lean_into * INTENSITY_LEAN_PX[1]
+                + resting_share * REST_SIT_BACK_PX[1],
+        ];
+        self.torso
+            .step(torso_target, TORSO_HZ * freq, TORSO_ZETA * zeta);
+
+        // Sway with the beat.
+        let is_beat = metric != MetricClass::NoBeat;
+        self.frames_since_beat = if is_beat {
+            0
+        } else {
+            self.frames_since_beat.saturating_add(1)
+        };
+        self.frames_since_flip = self.frames_since_flip.saturating_add(1);
+        let since_flip_s = self.frames_since_flip as f32 * FRAME_DT_S;
+        let beatless = self.frames_since_beat as f32 * FRAME_DT_S > SWAY_NO_BEAT_S;
+        let flip_strength = if !playing {
+            None
+        } else if is_beat && since_flip_s >= SWAY_MIN_FLIP_S {
+            Some(SWAY_STRENGTH[(metric != MetricClass::Downbeat) as usize])
+        } else if beatless && since_flip_s >= SWAY_TIMER_S {
+            Some(SWAY_STRENGTH[1])
+        } else {
+            None
+        };
+        if let Some(strength) = flip_strength {
+            self.sway_side = -self.sway_side;
+            self.sway_strength = strength;
+            self.frames_since_flip = 0;
+        }
+        let sway_target = if playing {
+            [
+                self.sway_side * self.sway_strength * style.sway_px * body.gain[2],
+                0.0,
+            ]
+        } else {
+            [0.0; 2]
+        };
+        self.sway
+            .step(sway_target, SWAY_HZ * freq, SWAY_ZETA * zeta);
+
+        // Nods on downbeats, strong onsets and (a little) beats.
+        let onsets = now[0].onsets + now[1].onsets;
+        let velocity = now[0].velocity.max(now[1].velocity) as f32;
+        let strong = onsets > 0
+            && (velocity >= self.velocity_mean + STRONG_ONSET_MARGIN
+                || (onsets >= STRONG_CHORD_NOTES && velocity >= self.velocity_mean));
+        if onsets > 0 {
+            self.velocity_mean += VELOCITY_MEAN_RATE * (velocity - self.velocity_mean);
+        }
+        self.frames_since_nod = self.frames_since_nod.saturating_add(1);
+        let nod_strength = if !playing {
+            0.0
+        } else if metric == MetricClass::Downbeat {
+            NOD_STRENGTH[0]
+        } else if strong {
+            NOD_STRENGTH[1]
+        } else if is_beat {
+            NOD_STRENGTH[2]
+        } else {
+            0.0
+        };
+        let nod_variation = self.rng.random_range(0.8f32..=1.2);
+        if nod_strength > 0.0 && self.frames_since_nod as f32 * FRAME_DT_S >= NOD_MIN_GAP_S {
+            self.nod_target_px = nod_strength * style.nod_px * body.gain[1] * nod_variation;
+            self.nod_hold = NOD_HOLD_FRAMES;
+            self.frames_since_nod = 0;
+        }
+        let nod_target = if self.nod_hold > 0 {
+            self.nod_hold -= 1;
+            self.nod_target_px
+        } else {
+            0.0
+        };
+        self.nod
+            .step([nod_target, 0.0], NOD_HZ * freq, NOD_ZETA * zeta);
+
+        // Postural drift.
+        for (d, &(sigma_px, tau_s)) in self
+            .drift
+            .iter_mut()
+            .zip(&[DRIFT[0], DRIFT[1], DRIFT[2], DRIFT[2]])
+        {
+            let decay = FRAME_DT_S / tau_s;
+            let kick = sigma_px * (2.0 * decay).sqrt() * 3f32.sqrt();
+            for v in d.iter_mut() {
+                *v += -*v * decay + kick * self.rng.random_range(-1.0f32..=1.0);
+            }
+        }
+
+        // Compose the pose.
+        let body_shift = add(add(self.torso.pos, self.sway.pos), self.drift[1]);
+        let mut joints = [[0.0f32; 2]; JOINT_COUNT];
+        for j in [
+            joint::NECK,
+            joint::LEFT_SHOULDER,
+            joint::RIGHT_SHOULDER,
+            joint::NOSE,
+        ] {
+            joints[j] = add(body.neutral_px[j], scale(body_shift, TORSO_GAIN[j]));
+        }
+        let nod = self.nod.pos[0];
+        joints[joint::NOSE] = add(
+            joints[joint::NOSE],
+            add(
+                add(scale(NOD_DIR, nod), self.drift[0]),
+                scale(hand_offset, HEAD_LOOK),
+            ),
+        );
+        for (h, hand) in self.hands.iter().enumerate() {
+            let [s, e, w] = ARM_JOINTS[h];
+            let pull = sub(hand.wrist.pos, body.neutral_wrist_px[h]);
+            joints[s] = add(joints[s], scale(pull, SHOULDER_PULL));
+            joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];
+            let wrist_target = add(add(hand.wrist.pos, hand.lift.pos), self.drift[2 + h]);
+            let (elbow, wrist) = two_link_ik(joints[s], wrist_target, body.arm_px[h]);
+            joints[e] = elbow;
+            joints[w] = wrist;
+        }
+        for xy in joints.iter_mut() {
+            xy[0] = finite_or(xy[0], CANVAS_WIDTH_PX / 2.0).clamp(0.0, CANVAS_WIDTH_PX - 1.0);
+            xy[1] = finite_or(xy[1], CANVAS_HEIGHT_PX / 2.0).clamp(0.0, CANVAS_HEIGHT_PX - 1.0);
+        }
+        Pose { joints }
+    }
+}
+
+/// Each hand's keys, strikes and loudest velocity in a frame.
+fn hands_now(frame: &FrameInput, left: KeySet) -> [HandNow; 2] {
+    let mut now = [HandNow::default(); 2];
+    for (key, &v) in frame.onset_velocity.iter().enumerate() {
+        if v > 0 {
+            let h = (!left.contains(key as u8)) as usize;
+            now[h].onsets += 1;
+            now[h].velocity = now[h].velocity.max(v);
+            now[h].loudness += v as f32 / 127.0;
+            now[h].keys.insert(key as u8);
+        }
+    }
+    now[0].keys.0 |= frame.keys_down.0 & left.0;
+    now[1].keys.0 |= frame.keys_down.0 & !left.0;
+    now
+}
+
+/// Records, for each hand without one yet, its onset in the future frame `k` (0-based).
+fn note_next(next: &mut [Option<NextOnset>; 2], k: usize, frame: &FrameInput, left: KeySet) {
+    let mut lo = [u8::MAX; 2];
+    let mut hi = [0u8; 2];
+    let mut velocity = [0u8; 2];
+    for (key, &v) in frame.onset_velocity.iter().enumerate() {
+        if v > 0 {
+            let h = (!left.contains(key as u8)) as usize;
+            lo[h] = lo[h].min(key as u8);
+            hi[h] = hi[h].max(key as u8);
+            velocity[h] = velocity[h].max(v);
+        }
+    }
+    for h in 0..2 {
+        if next[h].is_none() && velocity[h] > 0 {
+            next[h] = Some(NextOnset {
+                frames_ahead: k as u32 + 1,
+                pitch: 0.5 * (lo[h] as f32 + hi[h] as f32),
+                velocity: velocity[h],
+            });
+        }
+    }
+}
+
+fn key_range(keys: KeySet) -> Option<(u8, u8)> {
+    if keys.is_empty() {
+        return None;
+    }
+    Some((
+        keys.0.trailing_zeros() as u8,
+        127 - keys.0.leading_zeros() as u8,
+    ))
+}
+
+/// Elbow and (reachable) wrist of a two-link arm from `shoulder` toward `wrist_target` with
+/// lengths `[upper, fore]`, bending with the elbow on the +x side of the shoulder-wrist line
+/// (negative cross product of shoulder->wrist and shoulder->elbow, image coordinates), as
+/// every frame of the reference does for both arms.
+fn two_link_ik(
+    shoulder: [f32; 2],
+    wrist_target: [f32; 2],
+    [upper, fore]: [f32; 2],
+) -> ([f32; 2], [f32; 2]) {
+    let to = sub(wrist_target, shoulder);
+    let d = (to[0] * to[0] + to[1] * to[1]).sqrt();
+    let dir = if d > 1e-3 {
+        scale(to, 1.0 / d)
+    } else {
+        [0.0, 1.0]
+    };
+    let d = d.clamp((upper - fore).abs() * 1.001 + 1e-3, (upper + fore) * 0.999);
+    let wrist = add(shoulder, scale(dir, d));
+    let cos_a = ((upper * upper + d * d - fore * fore) / (2.0 * upper * d)).clamp(-1.0, 1.0);
+    let sin_a = (1.0 - cos_a * cos_a).max(0.0).sqrt();
+    // `dir` rotated by -a: cross(dir, rotated) = -sin a < 0.
+    let rotated = [
+        dir[0] * cos_a + dir[1] * sin_a,
+        -dir[0] * sin_a + dir[1] * cos_a,
+    ];
+    (add(shoulder, scale(rotated, upper)), wrist)
+}
+
+fn add(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+fn sub(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn scale(a: [f32; 2], k: f32) -> [f32; 2] {
+    [a[0] * k, a[1] * k]
+}
+
+fn finite_or(v: f32, fallback: f32) -> f32 {
+    if v.is_finite() {
+        v
+    } else {
+        fallback
+    }
+}
+
+/// A whole piece offline: hands from [`assign_hands`] over the file, beats from `beats`,
+/// [`PERFORM_LOOKAHEAD_FRAMES`] of lookahead; `frame_count` poses from time 0.
+pub fn perform(
+    notes: &[Note],
+    beats: &[Beat],
+    frame_count: usize,
+    style: &Style,
+    seed: u64,
+) -> Vec<Pose> {
+    let hands = assign_hands(notes);
+    let frames = handed_frames(notes, &hands, beats, frame_count);
+    let mut performer = ProceduralPerformer::new(*style, seed);
+    (0..frame_count)
+        .map(|f| {
+            let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frame_count);
+            performer.step_handed(&frames[f], &frames[f + 1..end])
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metric::beats_constant;
+
+    fn note(onset_s: f64, offset_s: f64, pitch: u8, velocity: u8) -> Note {
+        Note {
+            onset_s,
+            offset_s,
+            pitch,
+            velocity,
+            channel: 0,
+            track: 0,
+        }
+    }
+
+    /// A two-hand piece: left-hand broken chords low, right-hand melody high, 120 bpm.
+    fn little_piece(seconds: f64) -> (Vec<Note>, Vec<Beat>, usize) {
+        let mut notes = Vec::new();
+        let mut t = 0.5;
+        let mut i = 0u32;
+        while t < seconds {
+            notes.push(note(
+                t,
+                t + 0.24,
+                43 + [0, 7, 12, 7][(i % 4) as usize],
+                60 + (i % 5) as u8 * 6,
+            ));
+            if i % 2 == 0 {
+                notes.push(note(
+                    t,
+                    t + 0.45,
+                    67 + [0, 4, 7, 12, 7, 4][(i / 2 % 6) as usize],
+                    70,
+                ));
+            }
+            t += 0.25;
+            i += 1;
+        }
+        let beats = beats_constant(120.0, "4/4".parse().unwrap(), 0.5, seconds);
+        let frames = (seconds * FPS) as usize + 30;
+        (notes, beats, frames)
+    }
+
+    fn dist(a: [f32; 2], b: [f32; 2]) -> f32 {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+    }
+
+    #[test]
+    fn same_seed_same_poses_other_seed_other_poses() {
+        let (notes, beats, frames) = little_piece(8.0);
+        let a = perform(&notes, &beats, frames, &Style::default(), 7);
+        let b = perform(&notes, &beats, frames, &Style::default(), 7);
+        let c = perform(&notes, &beats, frames, &Style::default(), 8);
+        assert_eq!(a, b, "same seed must be bit-identical");
+        let differing = a.iter().zip(&c).filter(|(p, q)| p != q).count();
+        assert!(
+            differing > frames * 9 / 10,
+            "seeds 7 and 8 differ in only {differing} frames"
+        );
+        // Reset replays the same seed exactly, live path included.
+        let all = crate::frames::frames_from_notes(&notes, &beats, frames);
+        let mut live = ProceduralPerformer::new(Style::expressive(), 3);
+        let first: Vec<Pose> = all.iter().map(|f| live.step(f, &[])).collect();
+        live.reset();
+        let again: Vec<Pose> = all.iter().map(|f| live.step(f, &[])).collect();
+        assert_eq!(first, again);
+    }
+
+    #[test]
+    fn arm_lengths_stay_fixed() {
+        let (notes, beats, frames) = little_piece(10.0);
+        for (style, seed) in [
+            (Style::default(), 1),
+            (Style::expressive(), 2),
+            (Style::calm(), 3),
+        ] {
+            let performer = ProceduralPerformer::new(style, seed);
+            let poses = perform(&notes, &beats, frames, &style, seed);
+            for hand in Hand::BOTH {
+                let [upper, fore] = performer.arm_lengths_px(hand);
+                let [s, e, w] = ARM_JOINTS[hand.index()];
+                for (f, p) in poses.iter().enumerate() {
+                    let (u, l) = (
+                        dist(p.joints[s], p.joints[e]),
+                        dist(p.joints[e], p.joints[w]),
+                    );
+                    assert!(
+                        (u - upper).abs() < 0.05 && (l - fore).abs() < 0.05,
+                        "{hand:?} frame {f}: {u} {l}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ik_reaches_and_bends_the_reference_way() {
+        let shoulder = [327.0, 192.0];
+        let target = [250.0, 350.0];
+        let (elbow, wrist) = two_link_ik(shoulder, target, [113.0, 80.3]);
+        assert!(dist(wrist, target) < 1e-3, "reachable target is reached");
+        let (u, v) = (sub(wrist, shoulder), sub(elbow, shoulder));
+        assert!(u[0] * v[1] - u[1] * v[0] < 0.0, "elbow on the +x side");
+        let (_, wrist) = two_link_ik(shoulder, [0.0, 479.0], [113.0, 80.3]);
+        assert!(
+            (dist(wrist, shoulder) - 193.3 * 0.999).abs() < 0.01,
+            "out of reach: pulled in"
+        );
+    }
+
+    /// Holds one note per hand for `hold_s`, returns the mean wrist over the last half second.
+    fn held_wrists(left_pitch: u8, right_pitch: u8, hold_s: f64) -> [[f32; 2]; 2] {
+        let notes = [
+            note(0.2, 0.2 + hold_s, left_pitch, 80),
+            note(0.2, 0.2 + hold_s, right_pitch, 80),
+        ];
+        let frames = ((0.2 + hold_s) * FPS) as usize;
+        let poses = perform(&notes, &[], frames, &Style::calm(), 5);
+        let tail = &poses[frames - 15..];
+        let mean = |j: usize| {
+            let n = tail.len() as f32;
+            [
+                tail.iter().map(|p| p.joints[j][0]).sum::<f32>() / n,
+                tail.iter().map(|p| p.joints[j][1]).sum::<f32>() / n,
+            ]
+        };
+        [mean(joint::LEFT_WRIST), mean(joint::RIGHT_WRIST)]
+    }
+
+    #[test]
+    fn wrists_go_to_their_notes() {
+        // Low notes lie to the image right (larger x) and lower; high notes left and higher.
+        let low = held_wrists(36, 60, 2.0);
+        let high = held_wrists(55, 84, 2.0);
+        assert!(
+            low[0][0] > high[0][0] + 40.0,
+            "left wrist: 36 at x {} vs 55 at x {}",
+            low[0][0],
+            high[0][0]
+        );
+        assert!(
+            low[1][0] > high[1][0] + 40.0,
+            "right wrist: 60 at x {} vs 84 at x {}",
+            low[1][0],
+            high[1][0]
+        );
+        assert!(low[0][1] > high[0][1] && low[1][1] > high[1][1]);
+        // Each wrist sits near the mapped key position.
+        for (w, hand, pitch) in [(low[0], Hand::Left, 36.0), (high[1], Hand::Right, 84.0)] {
+            assert!(
+                dist(w, wrist_over_key_px(hand, pitch)) < 25.0,
+                "{hand:?} at {w:?}"
+            );
+        }
+        // The right hand is to the image left of the left hand.
+        assert!(low[1][0] < low[0][0]);
+    }
+
+    #[test]
+    fn idle_hands_go_to_rest_and_come_back_before_the_next_note() {
+        let notes = [
+            note(0.5, 1.0, 45, 80),
+            note(0.5, 1.0, 72, 80),
+            note(6.0, 6.5, 72, 80),
+        ];
+        let frames = 7 * 30;
+        let poses = perform(&notes, &[], frames, &Style::default(), 11);
+        let performer = ProceduralPerformer::new(Style::default(), 11);
+        let rest = [
+            performer.rest_wrist_px(Hand::Left),
+            performer.rest_wrist_px(Hand::Right),
+        ];
+        // Playing at 1.0 s: away from rest.
+        assert!(dist(poses[28].joints[joint::RIGHT_WRIST], rest[1]) > 30.0);
+        // Silence from 1.0 s: at rest well after 1.5 s (drift only).
+        for f in [110, 140, 155] {
+            assert!(
+                dist(poses[f].joints[joint::LEFT_WRIST], rest[0]) < 8.0,
+                "frame {f}"
+            );
+            assert!(
+                dist(poses[f].joints[joint::RIGHT_WRIST], rest[1]) < 8.0,
+                "frame {f}"
+            );
+        }
+        // The right hand is back on the keys for its note at 6 s, the left stays at rest.
+        let at_note = poses[181].joints[joint::RIGHT_WRIST];
+        assert!(
+            dist(at_note, wrist_over_key_px(Hand::Right, 72.0)) < 20.0,
+            "{at_note:?}"
+        );
+        assert!(dist(poses[181].joints[joint::LEFT_WRIST], rest[0]) < 8.0);
+    }
+
+    #[test]
+    fn live_steps_with_lookahead_match_the_offline_performance() {
+        let (notes, beats, frames) = little_piece(12.0);
+        let offline = perform(&notes, &beats, frames, &Style::default(), 21);
+        let inputs = crate::frames::frames_from_notes(&notes, &beats, frames);
+        let mut live = ProceduralPerformer::new(Style::default(), 21);
+        for (f, input) in inputs.iter().enumerate() {
+            let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frames);
+            assert_eq!(
+                live.step(input, &inputs[f + 1..end]),
+                offline[f],
+                "frame {f}"
+            );
+        }
+        // Without lookahead the wrists still reach their notes, only later.
+        let mut causal = ProceduralPerformer::new(Style::default(), 21);
+        let poses: Vec<Pose> = inputs.iter().map(|i| causal.step(i, &[])).collect();
+        let (mean, _) = pose_stats(&poses[60..frames - 30]);
+        let (offline_mean, _) = pose_stats(&offline[60..frames - 30]);
+        for j in [joint::LEFT_WRIST, joint::RIGHT_WRIST] {
+            assert!(
+                dist(mean[j], offline_mean[j]) < 10.0,
+                "{:?} vs {:?}",
+                mean[j],
+                offline_mean[j]
+            );
+        }
+    }
+
+    /// Right-hand notes at `pitch` with one velocity every 0.5 s; the wrist y per frame.
+    fn right_wrist_y(velocity: u8, lookahead: usize) -> Vec<f32> {
+        let notes: Vec<Note> = (0..8)
+            .map(|i| note(1.0 + 0.5 * i as f64, 1.2 + 0.5 * i as f64, 76, velocity))
+            .collect();
+        let hands = [Hand::Right; 8];
+        let frames = handed_frames(&notes, &hands, &[], 150);
+        let mut p = ProceduralPerformer::new(Style::default(), 2);
+        (0..frames.len())
+            .map(|f| {
+                let end = (f + 1 + lookahead).min(frames.len());
+                p.step_handed(&frames[f], &frames[f + 1..end]).joints[joint::RIGHT_WRIST][1]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn wrists_lift_before_known_onsets_and_strike_by_velocity() {
+        let loud = right_wrist_y(120, PERFORM_LOOKAHEAD_FRAMES);
+        let soft = right_wrist_y(30, PERFORM_LOOKAHEAD_FRAMES);
+        let blind = right_wrist_y(120, 0);
+        // Onsets at frames 45, 60, ...: compare the frame before an onset with the lowest
+        // point just after it (y down).
+        let depth = |ys: &[f32], on: usize| {
+            ys[on + 1..on + 6].iter().cloned().fold(f32::MIN, f32::max) - ys[on - 1]
+        };
+        let mut lift_seen = 0;
+        for on in [75, 90, 105] {
+            assert!(
+                depth(&loud, on) > depth(&soft, on) + 2.0,
+                "onset {on}: loud strikes deeper"
+            );
+            // With lookahead the wrist is higher just before the onset than without.
+            if loud[on - 1] < blind[on - 1] - 1.0 {
+                lift_seen += 1;
+            }
+        }
+        assert_eq!(lift_seen, 3);
+    }
+
+    #[test]
+    fn torso_leans_toward_the_playing_hands() {
+        let neck_x = |pitch: u8, hand: Hand| {
+            let notes: Vec<Note> = (0..12)
+                .map(|i| note(0.5 + 0.25 * i as f64, 0.7 + 0.25 * i as f64, pitch, 80))
+                .collect();
+            let frames = handed_frames(&notes, &vec![hand; notes.len()], &[], 110);
+            let mut p = ProceduralPerformer::new(Style::default(), 6);
+            let poses: Vec<Pose> = (0..frames.len())
+                .map(|f| p.step_handed(&frames[f], &frames[f + 1..(f + 16).min(frames.len())]))
+                .collect();
+            poses[80..100]
+                .iter()
+                .map(|p| p.joints[joint::NECK][0])
+                .sum::<f32>()
+                / 20.0
+        };
+        // High right-hand notes lie to the image left: the neck follows them there.
+        assert!(neck_x(96, Hand::Right) + 10.0 < neck_x(64, Hand::Right));
+        assert!(neck_x(28, Hand::Left) > neck_x(52, Hand::Left) + 10.0);
+    }
+
+    #[test]
+    fn the_head_nods_after_downbeats() {
+        // An even stream of notes, so only the beats differ: downbeats every 2 s.
+        let notes: Vec<Note> = (0..80)
+            .map(|i| {
+                note(
+                    0.25 * i as f64,
+                    0.25 * i as f64 + 0.2,
+                    if i % 2 == 0 { 50 } else { 70 },
+                    64,
+                )
+            })
+            .collect();
+        let beats = beats_constant(120.0, "4/4".parse().unwrap(), 1.0, 20.0);
+        let calm_head = Style {
+            sway_px: 0.0,
+            lean: 0.0,
+            ..Style::default()
+        };
+        let poses = perform(&notes, &beats, 600, &calm_head, 8);
+        let nose_y = |f: usize| poses[f].joints[joint::NOSE][1] - poses[f].joints[joint::NECK][1];
+        let (mut after, mut before) = (0.0, 0.0);
+        for bar in 1..9 {
+            let downbeat = 30 + bar * 60;
+            after += nose_y(downbeat + 6);
+            before += nose_y(downbeat - 1);
+        }
+        assert!(
+            after > before + 8.0 * 8.0,
+            "nose lower after downbeats: {after} vs {before}"
+        );
+    }
+
+    #[test]
+    fn poses_are_finite_and_on_the_canvas_for_wild_input() {
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let mut frames = vec![FrameInput::default(); 900];
+        for f in frames.iter_mut() {
+            for _ in 0..rng.random_range(0..6) {
+                let key = rng.random_range(21..=108u8);
+                f.keys_down.insert(key);
+                if rng.random_bool(0.5) {
+                    f.onset_velocity[key as usize] = rng.random_range(1..=127);
+                }
+            }
+            f.metric = [
+                MetricClass::Downbeat,
+                MetricClass::Beat,
+                MetricClass::NoBeat,
+            ][rng.random_range(0..3)];
+        }
+        let wild = Style {
+            amplitude: 9.0,
+            lean: f32::NAN,
+            nod_px: 1e9,
+            agility: 100.0,
+            damping: 0.0,
+            ..Style::expressive()
+        };
+        for style in [Style::default(), Style::calm(), Style::expressive(), wild] {
+            let mut p = ProceduralPerformer::new(style, 1);
+            for (i, f) in frames.iter().enumerate() {
+                let end = (i + 1 + 20).min(frames.len());
+                let pose = p.step(f, &frames[i + 1..end]);
+                assert!(pose.is_finite());
+                for xy in pose.joints {
+                    assert!(
+                        (0.0..CANVAS_WIDTH_PX).contains(&xy[0])
+                            && (0.0..CANVAS_HEIGHT_PX).contains(&xy[1])
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn presets_differ_and_expressive_moves_more() {
+        let (notes, beats, frames) = little_piece(20.0);
+        let spread = |style: &Style| {
+            let poses = perform(&notes, &beats, frames, style, 4);
+            let stats = pose_stats(&poses[60..]);
+            stats.1.iter().map(|s| s[0] + s[1]).sum::<f32>()
+        };
+        let (calm, default, expressive) = (
+            spread(&Style::calm()),
+            spread(&Style::default()),
+            spread(&Style::expressive()),
+        );
+        assert!(
+            calm < default && default < expressive,
+            "{calm} {default} {expressive}"
+        );
+        for name in Style::PRESET_NAMES {
+            assert!(Style::preset(name).is_some());
+        }
+    }
+
+    /// Per-joint mean and standard deviation of each coordinate.
+    fn pose_stats(poses: &[Pose]) -> ([[f32; 2]; JOINT_COUNT], [[f32; 2]; JOINT_COUNT]) {
+        let n = poses.len() as f64;
+        let mut mean = [[0.0f32; 2]; JOINT_COUNT];
+        let mut std = [[0.0f32; 2]; JOINT_COUNT];
+        for j in 0..JOINT_COUNT {
+            for c in 0..2 {
+                let m = poses.iter().map(|p| p.joints[j][c] as f64).sum::<f64>() / n;
+                let v = poses
+                    .iter()
+                    .map(|p| (p.joints[j][c] as f64 - m).powi(2))
+                    .sum::<f64>()
+                    / n;
+                mean[j][c] = m as f32;
+                std[j][c] = v.sqrt() as f32;
+            }
+        }
+        (mean, std)
+    }
+
+    /// The authors' model outputs on their example pieces, from
+    /// `reference/<piece>/pixels_eval.npy`: per-joint mean over frames 30..n-30, and standard
+    /// deviation over frames from one second after the first onset (at least 30) to n-30.
+    /// The spreads skip the lead-in silence because there the authors' model output is
+    /// meaningless (in song_wo_words' 9.4 s lead-in the wrists rise to head height and the nose
+    /// drops to the shoulders); over frames 30..n-30 they would be the second list, shown for
+    /// information.
+    /// One reference piece: the outputs of the authors' model on it.
+    struct PieceReference {
+        /// File stem of the example MIDI file.
+        name: &'static str,
+        /// Mean per joint over frames 30..n-30, px.
+        mean_px: [[f32; 2]; JOINT_COUNT],
+        /// Standard deviation per joint without the lead-in silence, px.
+        std_px: [[f32; 2]; JOINT_COUNT],
+        /// Standard deviation per joint over frames 30..n-30, px (information only).
+        std_all_px: [[f32; 2]; JOINT_COUNT],
+    }
+
+    #[rustfmt::skip]
+    const REFERENCE: [PieceReference; 4] = [
+        PieceReference {
+            name: "Bach_FrenchSuite_1",
+            mean_px: [[320.5, 127.5], [386.5, 195.6], [326.8, 191.3], [298.5, 301.0], [241.5, 357.7], [445.2, 197.4], [449.0, 360.9], [330.5, 401.9]],
+            std_px: [[18.1, 16.0], [11.7, 5.1], [10.8, 6.2], [10.3, 4.7], [16.7, 8.8], [13.0, 6.3], [17.8, 7.8], [22.6, 12.1]],
+            std_all_px: [[18.0, 16.1], [11.6, 5.2], [10.7, 6.3], [10.3, 4.7], [16.7, 8.8], [12.9, 6.4], [18.0, 7.9], [22.7, 12.2]],
+        },
+        PieceReference {
+            name: "Beethoven_No31_Op110_Ch1",
+            mean_px: [[305.4, 129.4], [373.0, 193.3], [317.5, 193.6], [281.9, 297.5], [213.0, 345.8], [426.9, 191.3], [415.2, 353.0], [297.6, 386.3]],
+            std_px: [[28.4, 16.5], [22.3, 6.8], [18.6, 6.4], [20.9, 7.1], [30.9, 15.4], [26.9, 10.0], [36.4, 12.9], [39.4, 19.1]],
+            std_all_px: [[28.3, 16.6], [22.2, 6.8], [18.5, 6.5], [21.0, 7.1], [31.0, 15.4], [26.8, 10.0], [36.2, 12.9], [39.3, 19.2]],
+        },
+        PieceReference {
+            name: "Mozart_K545_Ch2",
+            mean_px: [[322.0, 123.2], [390.8, 194.0], [334.3, 187.9], [305.6, 301.6], [249.3, 356.5], [445.9, 197.3], [433.0, 362.6], [309.1, 389.4]],
+            std_px: [[20.4, 15.3], [13.4, 4.6], [12.7, 5.9], [10.4, 4.3], [17.1, 7.9], [14.2, 5.9], [18.0, 7.9], [18.4, 10.8]],
+            std_all_px: [[20.3, 15.4], [13.4, 4.8], [12.7, 6.0], [10.5, 4.3], [17.2, 8.0], [14.2, 6.1], [18.0, 8.1], [18.3, 10.9]],
+        },
+        PieceReference {
+            name: "song_wo_words",
+            mean_px: [[327.1, 144.3], [386.8, 199.0], [330.5, 196.0], [306.3, 301.5], [264.2, 356.8], [442.7, 199.7], [431.9, 355.5], [316.3, 382.5]],
+            std_px: [[31.6, 16.5], [23.5, 6.4], [20.2, 6.1], [16.5, 4.2], [22.8, 11.0], [26.9, 10.7], [26.9, 14.2], [27.7, 19.7]],
+            std_all_px: [[32.6, 33.4], [28.0, 7.3], [20.4, 13.3], [16.6, 17.9], [25.0, 42.9], [36.1, 11.9], [32.3, 40.5], [28.2, 59.1]],
+        },
+    ];
+
+    #[test]
+    fn reference_mean_pose_is_the_average_of_the_pieces() {
+        for (j, mean) in REFERENCE_MEAN_POSE_PX.iter().enumerate() {
+            for (c, &m) in mean.iter().enumerate() {
+                let avg = REFERENCE.iter().map(|r| r.mean_px[j][c]).sum::<f32>() / 4.0;
+                assert!((avg - m).abs() < 0.01);
+            }
+        }
+    }
+
+    /// Spread of a joint: the root of its summed x and y variances.
+    fn spread(std: [f32; 2]) -> f32 {
+        (std[0] * std[0] + std[1] * std[1]).sqrt()
+    }
+
+    /// `perform` with the default style on the four example files: the mean pose of the pieces
+    /// within 15 px per coordinate of the reference average, each piece's within 25 px of its
+    /// own, and every joint's spread within a factor of 2 of the reference, piece by piece.
+    const SEED: u64 = 0;
+
+    #[test]
+    fn calibrated_against_the_authors_model_outputs() {
+        use crate::notes::{frame_of, read_midi_file, TrackSelection};
+        use crate::skeleton::JOINT_NAMES;
+        let dir = std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/data/skeleton-pianist-2019/example"
+        ));
+        if !dir.is_dir() {
+            let msg = format!("example MIDI files missing at {}", dir.display());
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("{msg}");
+            }
+            eprintln!("skipping calibration test: {msg}");
+            return;
+        }
+        let mut mean_of_means = [[0.0f32; 2]; JOINT_COUNT];
+        let mut failures = Vec::new();
+        for PieceReference {
+            name,
+            mean_px: ref_mean,
+            std_px: ref_std,
+            std_all_px: ref_std_all,
+        } in REFERENCE
+        {
+            let path = dir.join(format!("{name}.mid"));
+            let performance =
+                read_midi_file(&path, TrackSelection::All).unwrap_or_else(|e| panic!("{e}"));
+            let beats = crate::metric::beats_from_tempo_map(&performance).unwrap_or_default();
+            let frames = performance.frame_count();
+            let poses = perform(&performance.notes, &beats, frames, &Style::default(), SEED);
+            let first_onset = frame_of(performance.notes[0].onset_s).max(0) as usize;
+            let (mean, _) = pose_stats(&poses[30..frames - 30]);
+            let (_, std) = pose_stats(&poses[(first_onset + 30).max(30)..frames - 30]);
+            let (_, std_all) = pose_stats(&poses[30..frames - 30]);
+            eprintln!("{name}: {frames} frames; joint: mean (ref) | std (ref) | spread ratio (all frames)");
+            for j in 0..JOINT_COUNT {
+                let ratio = spread(std[j]) / spread(ref_std[j]);
+                let ratio_all = spread(std_all[j]) / spread(ref_std_all[j]);
+                eprintln!(
+                    "  {:>14} ({:5.1},{:5.1}) ({:5.1},{:5.1}) | ({:4.1},{:4.1}) ({:4.1},{:4.1}) | {ratio:.2} ({ratio_all:.2})",
+                    JOINT_NAMES[j], mean[j][0], mean[j][1], ref_mean[j][0], ref_mean[j][1],
+                    std[j][0], std[j][1], ref_std[j][0], ref_std[j][1],
+                );
+                if !(0.5..=2.0).contains(&ratio) {
+                    failures.push(format!(
+                        "{name} {}: spread {:.1} px vs reference {:.1} px",
+                        JOINT_NAMES[j],
+                        spread(std[j]),
+                        spread(ref_std[j])
+                    ));
+                }
+                for c in 0..2 {
+                    mean_of_means[j][c] += mean[j][c] / REFERENCE.len() as f32;
+                    if (mean[j][c] - ref_mean[j][c]).abs() > 25.0 {
+                        failures.push(format!(
+                            "{name} {} {}: mean {:.1} px vs reference {:.1} px",
+                            JOINT_NAMES[j],
+                            ["x", "y"][c],
+                            mean[j][c],
+                            ref_mean[j][c]
+                        ));
+                    }
+                }
+            }
+        }
+        eprintln!("average of the pieces: mean (ref)");
+        for j in 0..JOINT_COUNT {
+            let (m, r) = (mean_of_means[j], REFERENCE_MEAN_POSE_PX[j]);
+            eprintln!(
+                "  {:>14} ({:5.1},{:5.1}) ({:5.1},{:5.1})",
+                JOINT_NAMES[j], m[0], m[1], r[0], r[1]
+            );
+            for c in 0..2 {
+                if (m[c] - r[c]).abs() > 15.0 {
+                    failures.push(format!(
+                        "average {} {}: mean {:.1} px vs reference {:.1} px",
+                        JOINT_NAMES[j],
+                        ["x", "y"][c],
+                        m[c],
+                        r[c]
+                    ));
+                }
+            }
+        }
+        assert!(
+            failures.is_empty(),
+            "calibration off:\n{}",
+            failures.join("\n")
+        );
+    }
+}
