@@ -3,7 +3,10 @@
 
 use std::sync::Arc;
 
+use pianist_core::engine::{Generator, LiveEngine};
 use pianist_core::frames::FrameInput;
+use pianist_core::model_file::PianistModel;
+use pianist_core::procedural::Style;
 use pianist_core::skeleton::{ImagePlane, Pose};
 
 use crate::params::Mode;
@@ -42,6 +45,8 @@ pub trait PoseEngine: Send {
     fn reset(&mut self);
     /// The canvas of the pixel poses.
     fn image_plane(&self) -> ImagePlane;
+    /// Frames between a played frame and its pose.
+    fn latency_frames(&self, anticipation: bool) -> usize;
 }
 
 /// What an engine was built for; a change rebuilds it.
@@ -54,85 +59,106 @@ pub struct EngineChoice {
 }
 
 /// Builds the engine for a choice; returns it with a label for the editor (the model in use,
-/// or why the chosen model could not be loaded).
+/// or why the chosen model could not be loaded). Models are cached in `shared`, so a restart of
+/// the worker or a mode change does not read the file again.
 pub fn build(
     choice: EngineChoice,
     model_path: &str,
     shared: &Arc<Shared>,
 ) -> (Box<dyn PoseEngine>, String) {
-    let _ = (model_path, shared);
-    // TODO: switch to `pianist_core::engine::LiveEngine` once core provides it.
-    let label = match choice.mode {
-        Mode::Procedural => "procedural performer".to_owned(),
-        _ => "placeholder engine (core engine not yet available)".to_owned(),
+    let generator_and_label = match choice.mode {
+        Mode::Procedural => Ok((procedural(), "procedural performer".to_owned())),
+        Mode::Live | Mode::Anticipation => model(model_path.trim(), shared),
     };
+    let (generator, label) = generator_and_label.unwrap_or_else(|why| (procedural(), why));
     (
-        Box::new(PlaceholderEngine::new(latency_frames(
-            choice.mode,
-            choice.smoothing,
-        ))),
+        Box::new(LiveEngine::new(generator, choice.smoothing)),
         label,
     )
 }
 
-/// Rest pose on the default canvas, in pixels.
-const REST_PX: [[f32; 2]; 8] = [
-    [352.1, 181.0],
-    [350.2, 240.3],
-    [301.7, 245.9],
-    [280.4, 310.2],
-    [330.0, 352.8],
-    [398.6, 236.4],
-    [420.9, 305.1],
-    [395.3, 350.7],
-];
-
-/// Stand-in until core's engine exists: wrists follow the held keys, with the latency of the
-/// real engine so the plumbing behaves the same.
-struct PlaceholderEngine {
-    /// Frames of delay.
-    latency: usize,
-    /// Frames pushed since the reset.
-    pushed: usize,
+/// The procedural performer's generator.
+fn procedural() -> Generator {
+    Generator::Procedural {
+        style: Style::default(),
+        seed: 0,
+    }
 }
 
-impl PlaceholderEngine {
-    fn new(latency: usize) -> Self {
-        PlaceholderEngine { latency, pushed: 0 }
-    }
-
-    fn pose(frame: &FrameInput) -> Pose {
-        let mut pose = Pose { joints: REST_PX };
-        let keys: Vec<u8> = frame.keys_down.iter().collect();
-        if let (Some(&low), Some(&high)) = (keys.first(), keys.last()) {
-            pose.joints[4][0] += (low as f32 - 48.0) * 2.0;
-            pose.joints[7][0] += (high as f32 - 72.0) * 2.0;
+/// The model for a spec (empty = the embedded default), from the cache or loaded. When it
+/// cannot be loaded the error says so and the procedural performer stands in.
+fn model(spec: &str, shared: &Arc<Shared>) -> Result<(Generator, String), String> {
+    let mut cache = shared.model_cache.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((cached_spec, model)) = cache.as_ref() {
+        if cached_spec == spec {
+            return Ok((Generator::Model(model.clone()), model_label(spec)));
         }
-        pose
+    }
+    let loaded = if spec.is_empty() {
+        // NOTE: `embedded_default` panics if the embedded asset does not decode; keep the
+        //       worker alive and fall back instead.
+        std::panic::catch_unwind(PianistModel::embedded_default).map_err(|_| {
+            "the embedded default model does not load; using the procedural performer".to_owned()
+        })
+    } else {
+        PianistModel::load_spec(spec).map_err(|e| format!("{e}; using the procedural performer"))
+    };
+    let model = Arc::new(loaded?);
+    *cache = Some((spec.to_owned(), model.clone()));
+    Ok((Generator::Model(model), model_label(spec)))
+}
+
+fn model_label(spec: &str) -> String {
+    if spec.is_empty() {
+        "embedded default model".to_owned()
+    } else {
+        spec.to_owned()
     }
 }
 
-impl PoseEngine for PlaceholderEngine {
+impl PoseEngine for LiveEngine {
     fn push_live(&mut self, frame: &FrameInput) -> Option<PoseOut> {
-        self.pushed += 1;
-        (self.pushed > self.latency).then(|| PoseOut {
-            frames_behind: self.latency,
-            pixels: Self::pose(frame),
+        LiveEngine::push_live(self, frame).map(|out| PoseOut {
+            frames_behind: out.frames_behind,
+            pixels: out.pixels,
         })
     }
 
-    fn push_anticipated(&mut self, played: &FrameInput, _future: &[FrameInput]) -> Option<PoseOut> {
-        Some(PoseOut {
-            frames_behind: 0,
-            pixels: Self::pose(played),
+    fn push_anticipated(&mut self, played: &FrameInput, future: &[FrameInput]) -> Option<PoseOut> {
+        LiveEngine::push_anticipated(self, played, future).map(|out| PoseOut {
+            frames_behind: out.frames_behind,
+            pixels: out.pixels,
         })
     }
 
     fn reset(&mut self) {
-        self.pushed = 0;
+        LiveEngine::reset(self);
     }
 
     fn image_plane(&self) -> ImagePlane {
-        ImagePlane::default()
+        LiveEngine::image_plane(self)
+    }
+
+    fn latency_frames(&self, anticipation: bool) -> usize {
+        LiveEngine::latency_frames(self, anticipation)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_matches_the_core_engine() {
+        for smoothing in [false, true] {
+            let engine = LiveEngine::new(procedural(), smoothing);
+            assert_eq!(
+                engine.latency_frames(false),
+                latency_frames(Mode::Procedural, smoothing)
+            );
+        }
+        assert_eq!(latency_frames(Mode::Live, true), 31);
+        assert_eq!(latency_frames(Mode::Live, false), 29);
+        assert_eq!(latency_frames(Mode::Anticipation, true), 0);
     }
 }

@@ -72,12 +72,20 @@ impl Default for SkeletonPianist {
     }
 }
 
-/// Latency to report for the current parameters, in samples.
-fn wanted_latency_samples(params: &PianistParams, sample_rate_hz: i64) -> u32 {
+/// Latency to report for the current parameters, in samples: the engine's own latency once the
+/// worker has built it for this mode, the mode's usual latency before.
+fn wanted_latency_samples(params: &PianistParams, shared: &Shared, sample_rate_hz: i64) -> u32 {
     if !params.delay_compensation.value() {
         return 0;
     }
-    let frames = engine::latency_frames(params.mode.value(), params.smoothing.value());
+    let (mode, smoothing) = (params.mode.value(), params.smoothing.value());
+    let built = shared
+        .status
+        .engine_latency
+        .load(std::sync::atomic::Ordering::Relaxed);
+    let frames = shared::unpack_engine_latency(built, mode.index(), smoothing)
+        .unwrap_or_else(|| engine::latency_frames(mode, smoothing))
+        .min(engine::latency_frames(Mode::Live, true));
     (frames as i64 * sample_rate_hz).div_euclid(30) as u32
 }
 
@@ -162,7 +170,7 @@ impl Plugin for SkeletonPianist {
         let rate = clock.sample_rate_hz();
         let (sender, receiver) = frame_channel(FRAME_QUEUE_CAPACITY);
         let mut delay = PassThroughDelay::new(max_latency_samples(rate));
-        let latency = wanted_latency_samples(&self.params, rate);
+        let latency = wanted_latency_samples(&self.params, &self.shared, rate);
         delay.set_delay(latency as usize, &mut |_| {});
         context.set_latency_samples(latency);
         self.shared
@@ -214,7 +222,7 @@ impl Plugin for SkeletonPianist {
             reported_latency_samples,
         } = audio;
 
-        let wanted = wanted_latency_samples(&self.params, clock.sample_rate_hz());
+        let wanted = wanted_latency_samples(&self.params, &self.shared, clock.sample_rate_hz());
         if wanted != *reported_latency_samples {
             delay.set_delay(wanted as usize, &mut |event| {
                 let _ = context.try_send_event(event);
@@ -309,8 +317,16 @@ mod tests {
     #[test]
     fn latency_follows_mode_smoothing_and_compensation() {
         let params = PianistParams::default();
+        let shared = Shared::new();
         // Live with smoothing by default: 31 frames at 48 kHz.
-        assert_eq!(wanted_latency_samples(&params, 48_000), 31 * 1600);
+        assert_eq!(wanted_latency_samples(&params, &shared, 48_000), 31 * 1600);
+        // An engine that fell back to zero latency for this mode wins.
+        let packed = shared::pack_engine_latency(Mode::Live.index(), true, 0);
+        shared
+            .status
+            .engine_latency
+            .store(packed, std::sync::atomic::Ordering::Relaxed);
+        assert_eq!(wanted_latency_samples(&params, &shared, 48_000), 0);
         assert!(max_latency_samples(48_000) > 31 * 1600);
         assert_eq!(velocity_u7(100.0 / 127.0), 100);
         assert_eq!(velocity_u7(0.0), 1);

@@ -71,6 +71,10 @@ pub struct Status {
     pub active_mode: AtomicUsize,
     /// Latency reported to the host, in samples.
     pub latency_samples: AtomicU32,
+    /// The latency of the engine the worker actually built, packed by [`pack_engine_latency`]
+    /// (0 = none built yet): a model that fails to load falls back to a zero-latency engine,
+    /// and the audio thread then reports that instead of the mode's usual latency.
+    pub engine_latency: AtomicU32,
     /// Running mean of the engine's time per frame in microseconds.
     pub inference_mean_us: AtomicF32,
     /// Longest engine time per frame since the worker started, in microseconds.
@@ -89,6 +93,23 @@ pub struct Status {
     pub recorded_frames: AtomicUsize,
     /// JSON Lines frames written.
     pub jsonl_frames: AtomicU64,
+}
+
+/// Packs an engine's latency with the mode and smoothing it was built for.
+pub fn pack_engine_latency(mode_index: usize, smoothing: bool, frames: usize) -> u32 {
+    (1 << 31)
+        | ((mode_index as u32 & 0xFF) << 16)
+        | (u32::from(smoothing) << 24)
+        | (frames as u32 & 0xFFFF)
+}
+
+/// The latency in frames stored by [`pack_engine_latency`], if it was built for this mode and
+/// smoothing.
+pub fn unpack_engine_latency(packed: u32, mode_index: usize, smoothing: bool) -> Option<usize> {
+    let valid = packed & (1 << 31) != 0;
+    let same = (packed >> 16) & 0xFF == mode_index as u32 & 0xFF
+        && (packed >> 24) & 1 == u32::from(smoothing);
+    (valid && same).then_some((packed & 0xFFFF) as usize)
 }
 
 /// Problems and facts shown as text in the editor.
@@ -118,6 +139,8 @@ pub struct Shared {
     pub recording: Mutex<Recording>,
     /// Text for the editor.
     pub messages: Mutex<Messages>,
+    /// The last model loaded, by spec, so worker restarts and mode changes reuse it.
+    pub model_cache: Mutex<Option<(String, Arc<pianist_core::model_file::PianistModel>)>>,
     /// Asks the editor to repaint (set by the worker after publishing a pose).
     pub repaint: nice_plug_egui::RepaintNotifier,
 }
@@ -134,6 +157,7 @@ impl Shared {
             ),
             recording: Mutex::new(Recording::default()),
             messages: Mutex::new(Messages::default()),
+            model_cache: Mutex::new(None),
             repaint: nice_plug_egui::RepaintNotifier::new(),
         })
     }

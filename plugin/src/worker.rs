@@ -308,6 +308,11 @@ impl Worker {
         }
         let (engine, label) = crate::engine::build(choice, &self.applied.model_path, &self.shared);
         self.shared.messages().model = label;
+        let latency = engine.latency_frames(mode == Mode::Anticipation);
+        self.shared.status.engine_latency.store(
+            crate::shared::pack_engine_latency(mode.index(), smoothing, latency),
+            Ordering::Relaxed,
+        );
         self.engine = Some(engine);
         self.engine_choice = Some(choice);
         self.mean_px = None;

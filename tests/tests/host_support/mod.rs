@@ -725,10 +725,30 @@ pub fn configured_plugin(
 ) -> Plugin {
     let mut plugin = Plugin::load();
     let target = osc.target();
+    let model = test_model_path().display().to_string();
     plugin.edit_state(|state| {
         set_param(state, "mode", serde_json::json!({ "string": mode }));
         set_field(state, "osc-target", serde_json::json!(target));
+        set_field(state, "model-path", serde_json::json!(model));
         edit(state);
     });
     plugin
+}
+
+/// A freshly initialized (untrained) model file, written once per test binary with core's
+/// model writer: the plugin loads it as a user-chosen model file, so the host tests run the
+/// real network whatever model is embedded.
+pub fn test_model_path() -> &'static Path {
+    static PATH: OnceLock<PathBuf> = OnceLock::new();
+    PATH.get_or_init(|| {
+        use pianist_core::model::{default_device, ModelConfig};
+        use pianist_core::model_file::PianistModel;
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/host-tests");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("test-model-{}.safetensors", std::process::id()));
+        PianistModel::new(ModelConfig::default(), &default_device())
+            .save(&path)
+            .expect("cannot write the test model");
+        path
+    })
 }
