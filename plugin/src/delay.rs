@@ -143,9 +143,7 @@ impl PassThroughDelay {
             for (ch, ring) in channels.iter_mut().zip(self.audio.iter_mut()) {
                 let mut pos = start;
                 for sample in ch.iter_mut().take(block_len) {
-                    let out = ring[pos];
-                    ring[pos] = *sample;
-                    *sample = out;
+                    std::mem::swap(&mut ring[pos], sample);
                     pos += 1;
                     if pos == delay {
                         pos = 0;

@@ -22,7 +22,7 @@ fn test_events(total: u64) -> Vec<(u64, In)> {
         events.push((t + 1201, In::NoteOff(key)));
         events.push((
             t + 1300,
-            In::Midi([0xB0, 64, if key % 2 == 0 { 127 } else { 0 }]),
+            In::Midi([0xB0, 64, if key & 1 == 0 { 127 } else { 0 }]),
         ));
         t += 1777;
         key = 40 + (key - 39) % 40;

@@ -205,7 +205,7 @@ impl Plugin {
             .access_shared_handler(|h| *h.state.get().expect("initialized"))
             .expect("the plugin has the state extension");
         let mut bytes = Vec::new();
-        ext.save(&mut self.instance.plugin_handle(), &mut bytes)
+        ext.save(&self.instance.plugin_handle(), &mut bytes)
             .expect("state save");
         bytes
     }
@@ -217,7 +217,7 @@ impl Plugin {
             .access_shared_handler(|h| *h.state.get().expect("initialized"))
             .expect("the plugin has the state extension");
         ext.load(
-            &mut self.instance.plugin_handle(),
+            &self.instance.plugin_handle(),
             &mut std::io::Cursor::new(bytes),
         )
         .expect("state load");
@@ -257,7 +257,7 @@ impl Plugin {
             .instance
             .access_shared_handler(|h| *h.latency.get().expect("initialized"))
             .expect("the plugin has the latency extension");
-        ext.get(&mut self.instance.plugin_handle())
+        ext.get(&self.instance.plugin_handle())
     }
 
     /// Activates at a sample rate and block size, starts processing on an audio thread.
