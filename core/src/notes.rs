@@ -79,27 +79,37 @@ pub struct TempoMap {
     pub ticks_per_quarter: Option<u16>,
     /// Seconds per tick for SMPTE files.
     smpte_s_per_tick: f64,
-    /// Tempo segments `(start tick, start seconds, microseconds per quarter)`, sorted.
-    segments: Vec<(u64, f64, u32)>,
+    /// Tempo segments `(start tick, start seconds, seconds per tick)`, sorted.
+    segments: Vec<(u64, f64, f64)>,
 }
 
 impl TempoMap {
     fn metrical(ticks_per_quarter: u16, mut changes: Vec<(u64, u32)>) -> Self {
         changes.sort_by_key(|c| c.0);
-        let mut segments: Vec<(u64, f64, u32)> = vec![(0, 0.0, 500_000)];
+        // Seconds per tick as pretty_midi computes it (60 / (bpm * resolution)), so frame
+        // boundaries fall exactly where the authors' code puts them.
+        let scale = |us: u32| 60.0 / ((6e7 / us as f64) * ticks_per_quarter as f64);
+        let mut segments: Vec<(u64, f64, f64)> = vec![(0, 0.0, scale(500_000))];
         for (tick, us) in changes {
-            let &(t0, s0, us0) = segments.last().expect("never empty");
-            let s = s0 + (tick - t0) as f64 * us0 as f64 * 1e-6 / ticks_per_quarter as f64;
+            let &(t0, s0, scale0) = segments.last().expect("never empty");
             if tick == t0 {
                 segments.pop();
+                segments.push((tick, s0, scale(us)));
+            } else {
+                segments.push((tick, s0 + scale0 * (tick - t0) as f64, scale(us)));
             }
-            segments.push((tick, s, us));
         }
         TempoMap {
             ticks_per_quarter: Some(ticks_per_quarter),
             smpte_s_per_tick: 0.0,
             segments,
         }
+    }
+
+    /// A map at one constant tempo, 480 ticks per quarter (for pieces made in memory).
+    pub fn constant_bpm(bpm: f64) -> Self {
+        let us = (60e6 / bpm.max(1.0)).round() as u32;
+        TempoMap::metrical(480, vec![(0, us)])
     }
 
     fn smpte(s_per_tick: f64) -> Self {
@@ -112,19 +122,19 @@ impl TempoMap {
 
     /// Seconds at a tick position.
     pub fn seconds_at(&self, tick: u64) -> f64 {
-        let Some(tpq) = self.ticks_per_quarter else {
+        if self.ticks_per_quarter.is_none() {
             return tick as f64 * self.smpte_s_per_tick;
-        };
+        }
         let i = self.segments.partition_point(|s| s.0 <= tick).saturating_sub(1);
-        let (t0, s0, us) = self.segments[i];
-        s0 + (tick - t0) as f64 * us as f64 * 1e-6 / tpq as f64
+        let (t0, s0, scale) = self.segments[i];
+        s0 + scale * (tick - t0) as f64
     }
 
     /// Quarter notes per minute at a tick position (`None` for SMPTE files).
     pub fn bpm_at(&self, tick: u64) -> Option<f64> {
-        self.ticks_per_quarter?;
+        let tpq = self.ticks_per_quarter? as f64;
         let i = self.segments.partition_point(|s| s.0 <= tick).saturating_sub(1);
-        Some(60e6 / self.segments[i].2 as f64)
+        Some(60.0 / (self.segments[i].2 * tpq))
     }
 }
 
@@ -157,10 +167,9 @@ pub struct Performance {
 }
 
 impl Performance {
-    /// Length in frames: up to the end of the last note (or event).
+    /// Length in frames: up to the end of the last note (as the authors' code counts).
     pub fn frame_count(&self) -> usize {
-        let last_note = self.notes.iter().map(|n| n.frames().end).max().unwrap_or(0);
-        last_note.max(frame_of(self.end_s) + 1).max(0) as usize
+        self.notes.iter().map(|n| n.frames().end).max().unwrap_or(0).max(0) as usize
     }
 }
 

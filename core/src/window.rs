@@ -158,20 +158,23 @@ impl FrameRing {
         }
     }
 
-    /// Fills the window of the newest frame with `future` (up to 29 frames after it, zero
-    /// padding beyond) as the future half: the anticipation path, where a score supplies it.
-    pub fn window_with_future(
+    /// Fills the window of the frame `lead` frames after the newest, taking frames after the
+    /// newest from `future` (`future[0]` is the next frame; zero padding beyond it): the
+    /// anticipation path, where a score supplies the future.
+    pub fn window_ahead(
         &self,
         future: &[FrameInput],
+        lead: usize,
         mode: MetricMode,
         roll: &mut [f32],
         metric: &mut [f32],
     ) {
+        let played_columns = PAST_FRAMES.saturating_sub(lead);
         for column in 0..WINDOW_FRAMES {
-            let frame = if column <= PAST_FRAMES {
-                self.get(PAST_FRAMES - column)
+            let frame = if column <= played_columns {
+                self.get(played_columns - column)
             } else {
-                future.get(column - PAST_FRAMES - 1)
+                future.get(column - played_columns - 1)
             };
             write_column(roll, metric, column, frame, mode);
         }
@@ -233,9 +236,11 @@ mod tests {
         }
         let (mut a, mut am) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
         let (mut b, mut bm) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
-        ring.window_with_future(&frames[61..90], MetricMode::On, &mut a, &mut am);
-        piece_window(&frames, 60, MetricMode::On, &mut b, &mut bm);
-        assert_eq!(a, b);
-        assert_eq!(am, bm);
+        for lead in 0..3 {
+            ring.window_ahead(&frames[61..95], lead, MetricMode::On, &mut a, &mut am);
+            piece_window(&frames, 60 + lead, MetricMode::On, &mut b, &mut bm);
+            assert_eq!(a, b, "lead {lead}");
+            assert_eq!(am, bm, "lead {lead}");
+        }
     }
 }

@@ -1,1 +1,483 @@
-fn main() {}
+//! `pianist`: the Skeleton Pianist engine on MIDI files from the command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use pianist_core::dataset::{
+    image_plane_from, mean_absolute_error, mean_pose, model_mae, procedural_recording, read_motion_for,
+    recording_from_motion, style_presets, synthetic_piece, synthetic_recordings,
+};
+use pianist_core::generate::{generate, GenerateOptions};
+use pianist_core::metric::Meter;
+use pianist_core::model::{default_device, ModelConfig};
+use pianist_core::model_file::PianistModel;
+use pianist_core::motion::{write_motion, MotionFormat};
+use pianist_core::notes::TrackSelection;
+use pianist_core::piece::{load_piece, Piece, PieceOptions};
+use pianist_core::procedural::{perform, Style};
+use pianist_core::skeleton::{CoordFrame, Pose};
+use pianist_core::train::{train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent};
+use pianist_core::window::MetricMode;
+
+#[derive(Parser)]
+#[command(name = "pianist", version, about = "MIDI piano performance in, a 30 fps pianist skeleton out")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum GeneratorKind {
+    /// The neural network (the embedded default unless --model is given).
+    Model,
+    /// The procedural performer (no network).
+    Procedural,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Coords {
+    /// Pixels on the model's 720x480 image plane (x right, y down).
+    Pixels,
+    /// Per-piece normalized coordinates (what the network outputs).
+    Normalized,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum StyleName {
+    /// Small, steady motion.
+    Calm,
+    /// Large motion with lean, nods and sway.
+    Expressive,
+}
+
+impl StyleName {
+    fn style(self) -> Style {
+        match self {
+            StyleName::Calm => Style::calm(),
+            StyleName::Expressive => Style::expressive(),
+        }
+    }
+}
+
+/// Where a piece's beats come from.
+#[derive(clap::Args, Clone)]
+struct BeatArgs {
+    /// Beat annotations in the ASAP format (default: `<midi stem>_annotations.txt` if present).
+    #[arg(long)]
+    beats: Option<PathBuf>,
+    /// Constant tempo in beat units per minute, used instead of the MIDI tempo map.
+    #[arg(long)]
+    tempo: Option<f64>,
+    /// Meter for --tempo.
+    #[arg(long, default_value = "4/4")]
+    meter: String,
+    /// No metric input (the metric rows all zero: the paper's ablation).
+    #[arg(long)]
+    no_metric: bool,
+    /// Read only the first instrument, as the authors' code does.
+    #[arg(long)]
+    first_instrument: bool,
+}
+
+impl BeatArgs {
+    fn options(&self) -> Result<PieceOptions> {
+        let meter: Meter = self.meter.parse().map_err(anyhow::Error::msg)?;
+        if let Some(bpm) = self.tempo {
+            if !(bpm.is_finite() && bpm > 0.0 && bpm < 2000.0) {
+                bail!("--tempo {bpm}: expected beats per minute between 0 and 2000");
+            }
+        }
+        Ok(PieceOptions {
+            selection: if self.first_instrument { TrackSelection::FirstInstrument } else { TrackSelection::All },
+            beats_file: self.beats.clone(),
+            constant_tempo: self.tempo.map(|bpm| (bpm, meter)),
+            no_metric: self.no_metric,
+        })
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate motion for a MIDI file.
+    Generate {
+        /// The MIDI file.
+        input: PathBuf,
+        #[command(flatten)]
+        beats: BeatArgs,
+        /// Model: a model file, `chainer:PATH` (the authors' model.npz), or `embedded`.
+        #[arg(long, default_value = "embedded")]
+        model: String,
+        /// What generates the motion.
+        #[arg(long, value_enum, default_value = "model")]
+        generator: GeneratorKind,
+        /// Player style of the procedural performer.
+        #[arg(long, value_enum, default_value = "calm")]
+        style: StyleName,
+        /// Seed of the procedural performer.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output coordinates.
+        #[arg(long, value_enum, default_value = "pixels")]
+        coords: Coords,
+        /// No moving-average smoothing.
+        #[arg(long)]
+        no_smooth: bool,
+        /// Reproduce the authors' script: first instrument only, frames 30..n-30, 7-frame
+        /// zero-padded smoothing, pixels truncated to integers.
+        #[arg(long)]
+        compat_2019: bool,
+        /// BatchNorm on each window's own statistics (what the authors' script computes).
+        #[arg(long)]
+        batch_norm_per_window: bool,
+        /// Output file: .json, .csv or .jsonl.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+    /// Train a model on recordings (MIDI + motion) and/or synthetic procedural data.
+    Train(TrainArgs),
+    /// Mean absolute error of a model on recordings, against the mean-pose baseline.
+    Eval(EvalArgs),
+    /// Generate motion for the built-in example with the embedded model.
+    Demo {
+        /// Directory to write the example MIDI and its motion into.
+        #[arg(long, default_value = "pianist-demo")]
+        out_dir: PathBuf,
+    },
+    /// Convert the authors' Chainer model.npz into a model file.
+    ImportChainer {
+        /// The authors' model.npz.
+        input: PathBuf,
+        /// The model file to write.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+}
+
+/// Recordings to learn from or evaluate on.
+#[derive(clap::Args, Clone)]
+struct DataArgs {
+    /// A recording: `MIDI=MOTION`, MOTION a motion JSON file or an OpenPose keypoint directory.
+    #[arg(long = "recording", value_name = "MIDI=MOTION")]
+    recordings: Vec<String>,
+    /// Frame offset of OpenPose video frames to MIDI frames (MIDI frame = video frame + offset).
+    #[arg(long, default_value_t = 0)]
+    openpose_offset: i64,
+    /// OpenPose joints below this confidence are left out.
+    #[arg(long, default_value_t = 0.05)]
+    min_confidence: f32,
+    /// MIDI files played by the procedural performer (one style preset each, in turn).
+    #[arg(long = "procedural-midi", value_name = "MIDI")]
+    procedural_midi: Vec<PathBuf>,
+    /// Synthetic pieces from the built-in composer, played by the procedural performer.
+    #[arg(long, default_value_t = 0)]
+    synthetic: usize,
+    /// Length of each synthetic piece in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    synthetic_seconds: f64,
+    /// Seed of the synthetic corpus.
+    #[arg(long, default_value_t = 1)]
+    data_seed: u64,
+    /// No metric input (the paper's ablation).
+    #[arg(long)]
+    no_metric: bool,
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    /// Epochs in all.
+    #[arg(long, default_value_t = 150)]
+    epochs: usize,
+    /// Epochs of joints-only loss before the limb term joins.
+    #[arg(long, default_value_t = 30)]
+    joint_only_epochs: usize,
+    /// Frames per chunk of truncated backpropagation.
+    #[arg(long, default_value_t = 64)]
+    chunk_frames: usize,
+    /// Parallel chunks per step.
+    #[arg(long, default_value_t = 16)]
+    batch_size: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    learning_rate: f64,
+    /// Seed (initialization and order): the same seed gives the same model.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Checkpoint directory: saved every epoch, resumed from when it holds one.
+    #[arg(long)]
+    checkpoint_dir: Option<PathBuf>,
+    /// Stop after this many optimizer steps (quick checks).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Add a left-hand hint channel to the piano roll.
+    #[arg(long)]
+    hand_hint: bool,
+    /// The model file to write.
+    #[arg(long, short)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    /// Model to evaluate (a file, `chainer:PATH`, or `embedded`).
+    #[arg(long, default_value = "embedded")]
+    model: String,
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One clear line: the chain of causes joined.
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", dedup_chain(&chain));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Joins error causes, skipping a cause already contained in the message before it.
+fn dedup_chain(chain: &[String]) -> String {
+    let mut out: Vec<&str> = Vec::new();
+    for c in chain {
+        if !out.last().is_some_and(|prev| prev.contains(c.as_str())) {
+            out.push(c);
+        }
+    }
+    out.join(": ")
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Generate { input, beats, model, generator, style, seed, coords, no_smooth, compat_2019, batch_norm_per_window, out } => {
+            let format = MotionFormat::from_path(&out)?;
+            let mut options = beats.options()?;
+            if compat_2019 {
+                options.selection = TrackSelection::FirstInstrument;
+            }
+            let piece = load_piece(&input, &options)?;
+            let started = Instant::now();
+            let (poses, plane) = match generator {
+                GeneratorKind::Model => {
+                    let mut model = PianistModel::load_spec(&model)?;
+                    if batch_norm_per_window {
+                        model.net.batch_norm_per_window = true;
+                    }
+                    let metric = if beats.no_metric || !model.header.config.metric_branch { MetricMode::Off } else { MetricMode::On };
+                    let gen = GenerateOptions { metric, smooth: !no_smooth, compat_2019, ..Default::default() };
+                    (generate(&model, &piece.frames, &gen), model.image_plane())
+                }
+                GeneratorKind::Procedural => {
+                    let plane = pianist_core::skeleton::ImagePlane::default();
+                    let px = perform(&piece.performance.notes, &piece.beats, piece.frames.len(), &style.style(), seed);
+                    (px.iter().map(|p| plane.to_normalized(p)).collect(), plane)
+                }
+            };
+            let elapsed = started.elapsed().as_secs_f64();
+            let (frame, poses) = match coords {
+                Coords::Normalized => (CoordFrame::Normalized, poses),
+                Coords::Pixels => {
+                    let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+                    (CoordFrame::Pixels, if compat_2019 { px.iter().map(truncate_pixels).collect() } else { px })
+                }
+            };
+            write_motion(&out, &piece.clip(&poses, frame, Some(plane)), Some(format))?;
+            eprintln!(
+                "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; wrote {}",
+                input.display(),
+                poses.len(),
+                poses.len() as f64 / 30.0,
+                elapsed,
+                poses.len() as f64 / elapsed.max(1e-9),
+                piece.beat_source,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Train(args) => run_train(args),
+        Command::Eval(args) => run_eval(args),
+        Command::Demo { out_dir } => run_demo(&out_dir),
+        Command::ImportChainer { input, out } => {
+            let model = PianistModel::load_spec(&format!("chainer:{}", input.display()))?;
+            model.save(&out)?;
+            eprintln!("{}: imported ({} parameters); wrote {}", input.display(), model.parameter_count(), out.display());
+            Ok(())
+        }
+    }
+}
+
+/// The authors' pixels: computed in f32 and truncated toward zero.
+fn truncate_pixels(p: &Pose) -> Pose {
+    let mut out = *p;
+    for xy in out.joints.iter_mut() {
+        xy[0] = xy[0].trunc();
+        xy[1] = xy[1].trunc();
+    }
+    out
+}
+
+/// Loads every recording the data arguments name; returns recordings and their normalizations.
+fn load_data(data: &DataArgs) -> Result<(Vec<Recording>, Vec<pianist_core::skeleton::Normalization>)> {
+    let mut recordings = Vec::new();
+    let mut norms = Vec::new();
+    let options = PieceOptions { no_metric: data.no_metric, ..Default::default() };
+    for spec in &data.recordings {
+        let (midi, motion) = spec.split_once('=').with_context(|| format!("--recording '{spec}': expected MIDI=MOTION"))?;
+        let piece = load_piece(Path::new(midi), &options)?;
+        let clip = read_motion_for(Path::new(motion), data.openpose_offset, data.min_confidence)?;
+        let (rec, norm) = recording_from_motion(midi, &piece, &clip)?;
+        recordings.push(rec);
+        norms.push(norm);
+    }
+    let styles = style_presets();
+    for (k, midi) in data.procedural_midi.iter().enumerate() {
+        let piece = load_piece(midi, &options)?;
+        let (style_name, style) = &styles[k % styles.len()];
+        let (rec, norm, _) = procedural_recording(&format!("{} ({style_name})", midi.display()), &piece, style, data.data_seed + k as u64);
+        recordings.push(rec);
+        norms.push(norm);
+    }
+    if data.synthetic > 0 {
+        let (mut recs, mut n) = synthetic_recordings(data.synthetic, data.synthetic_seconds, data.data_seed);
+        if data.no_metric {
+            for r in &mut recs {
+                for f in &mut r.frames {
+                    f.metric = Default::default();
+                }
+            }
+        }
+        recordings.append(&mut recs);
+        norms.append(&mut n);
+    }
+    if recordings.is_empty() {
+        bail!("no training data: give --recording MIDI=MOTION, --procedural-midi MIDI or --synthetic N");
+    }
+    Ok((recordings, norms))
+}
+
+fn run_train(args: TrainArgs) -> Result<()> {
+    let (recordings, norms) = load_data(&args.data)?;
+    let frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
+    eprintln!("training on {} recordings, {} frames ({:.1} min)", recordings.len(), frames, frames as f64 / 1800.0);
+    let model_config = ModelConfig { roll_channels: if args.hand_hint { 2 } else { 1 }, ..Default::default() };
+    let config = TrainConfig {
+        epochs: args.epochs,
+        joint_only_epochs: args.joint_only_epochs,
+        chunk_frames: args.chunk_frames,
+        batch_size: args.batch_size,
+        learning_rate: args.learning_rate,
+        seed: args.seed,
+        metric: if args.data.no_metric { MetricModeSetting::Off } else { MetricModeSetting::On },
+        max_steps: args.max_steps,
+        ..Default::default()
+    };
+    let mut start = PianistModel::new(model_config.clone(), &default_device().autodiff());
+    start.header.image_plane = image_plane_from(&norms);
+    let bar = ProgressBar::new(args.epochs as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:30} epoch {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").expect("valid template"));
+    let mut last: Option<EpochRecord> = None;
+    let (mut model, history) = train(Some(start), model_config, &recordings, &config, args.checkpoint_dir.as_deref(), &mut |event| match event {
+        TrainEvent::Step { step, steps_per_epoch, loss, frames_per_s, .. } => {
+            bar.set_message(format!("step {step}/{steps_per_epoch} loss {loss:.4} {frames_per_s:.0} frames/s"));
+        }
+        TrainEvent::Epoch(record) => {
+            bar.set_position(record.epoch as u64);
+            last = Some(record.clone());
+        }
+    })?;
+    bar.finish();
+    let last = history.last().cloned().or(last);
+    model.header.description = format!(
+        "trained by `pianist train` on {} recordings ({} frames), {} epochs ({} joints-only), seed {}, final loss {:.4}, joint MAE {:.4}",
+        recordings.len(),
+        frames,
+        history.len(),
+        config.joint_only_epochs.min(history.len()),
+        config.seed,
+        last.as_ref().map_or(f64::NAN, |r| r.loss),
+        last.as_ref().map_or(f64::NAN, |r| r.joint_mae),
+    );
+    model.save(&args.out)?;
+    let csv = args.out.with_extension("loss.csv");
+    write_loss_csv(&csv, &history)?;
+    let png = args.out.with_extension("loss.png");
+    plot_loss(&png, &history).with_context(|| format!("{}: cannot draw the loss plot", png.display()))?;
+    eprintln!("{}; wrote {}, {}, {}", model.header.description, args.out.display(), csv.display(), png.display());
+    Ok(())
+}
+
+fn run_eval(args: EvalArgs) -> Result<()> {
+    let model = PianistModel::load_spec(&args.model)?;
+    let (recordings, _) = load_data(&args.data)?;
+    let metric = if args.data.no_metric || !model.header.config.metric_branch { MetricMode::Off } else { MetricMode::On };
+    let options = GenerateOptions { metric, smooth: false, ..Default::default() };
+    let maes = model_mae(&model, &recordings, &options);
+    let baseline = mean_pose(&recordings);
+    println!("| recording | model MAE | mean-pose MAE |");
+    println!("|---|---|---|");
+    let (mut m_sum, mut b_sum) = (0.0, 0.0);
+    for (rec, mae) in recordings.iter().zip(&maes) {
+        let b = mean_absolute_error(&vec![baseline; rec.frames.len()], rec);
+        println!("| {} | {:.4} | {:.4} |", rec.name, mae, b);
+        m_sum += mae;
+        b_sum += b;
+    }
+    let n = recordings.len() as f64;
+    println!("| **mean** | **{:.4}** | **{:.4}** |", m_sum / n, b_sum / n);
+    Ok(())
+}
+
+/// The built-in example: a piece from the composer, fixed seed.
+const DEMO_SEED: u64 = 2018;
+const DEMO_SECONDS: f64 = 30.0;
+
+fn run_demo(out_dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(out_dir).with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
+    let composition = pianist_core::compose::compose(DEMO_SEED, DEMO_SECONDS);
+    let midi_path = out_dir.join("demo.mid");
+    let bytes = pianist_core::compose::to_midi_bytes(&composition);
+    pianist_core::motion::write_atomically(&midi_path, |w| w.write_all(&bytes))?;
+    let piece: Piece = synthetic_piece(DEMO_SEED, DEMO_SECONDS);
+    let model = PianistModel::embedded_default();
+    let started = Instant::now();
+    let poses = generate(&model, &piece.frames, &GenerateOptions::default());
+    let elapsed = started.elapsed().as_secs_f64();
+    let plane = model.image_plane();
+    let pixels: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+    let out = out_dir.join("demo_motion.json");
+    write_motion(&out, &piece.clip(&pixels, CoordFrame::Pixels, Some(plane)), Some(MotionFormat::Json))?;
+    println!("wrote {} ({} frames of skeleton, generated in {:.2} s) for {}", out.display(), pixels.len(), elapsed, midi_path.display());
+    Ok(())
+}
+
+/// Draws the loss curve as a PNG.
+fn plot_loss(path: &Path, history: &[EpochRecord]) -> Result<()> {
+    use plotters::prelude::*;
+    // A font that ships inside the binary, so plots need no system fonts.
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT);
+    let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let max_loss = history.iter().map(|r| r.loss).fold(1e-6, f64::max);
+    let mut chart = ChartBuilder::on(&root)
+        .caption("training loss", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
+        .build_cartesian_2d(1usize..history.len().max(2), 0.0..max_loss * 1.05)?;
+    chart.configure_mesh().x_desc("epoch").y_desc("loss").draw()?;
+    chart
+        .draw_series(LineSeries::new(history.iter().map(|r| (r.epoch, r.loss)), &BLUE))?
+        .label("loss")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE));
+    chart.configure_series_labels().border_style(BLACK).draw()?;
+    root.present()?;
+    Ok(())
+}

@@ -1,0 +1,161 @@
+//! Recordings for training and evaluation: a piece with target motion, from a motion file, an
+//! OpenPose directory, or the procedural performer; and the synthetic corpus the default
+//! model is trained on.
+
+use std::path::{Path, PathBuf};
+
+use crate::compose::compose;
+use crate::generate::{generate, GenerateOptions};
+use crate::model_file::PianistModel;
+use crate::motion::{read_motion_json, read_openpose_dir, MotionClip, MotionError};
+use crate::notes::{Performance, TempoMap, FPS};
+use crate::piece::{BeatSource, Piece};
+use crate::procedural::{perform, Style};
+use crate::skeleton::{CoordFrame, ImagePlane, Normalization, Pose, JOINT_COUNT};
+use crate::train::Recording;
+
+/// Why a recording could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// Reading the motion failed.
+    #[error(transparent)]
+    Motion(#[from] MotionError),
+    /// The motion has no usable joint.
+    #[error("{0}: the motion has no valid joints to learn from")]
+    NoValidJoints(String),
+}
+
+/// Motion of a piece in pixels turned into a normalized training recording; frames beyond
+/// the motion are masked out, motion beyond the piece is dropped.
+pub fn recording_from_motion(name: &str, piece: &Piece, clip: &MotionClip) -> Result<(Recording, Normalization), DatasetError> {
+    let n = piece.frames.len();
+    let mut poses = vec![Pose::default(); n];
+    let mut valid = vec![[false; JOINT_COUNT]; n];
+    for frame in &clip.frames {
+        if frame.index >= 0 && (frame.index as usize) < n {
+            let i = frame.index as usize;
+            poses[i] = frame.pose;
+            for j in 0..JOINT_COUNT {
+                valid[i][j] = frame.valid[j] && frame.pose.joints[j].iter().all(|v| v.is_finite());
+            }
+        }
+    }
+    let norm = match clip.coords {
+        CoordFrame::Normalized => Normalization { center_x: 0.0, center_y: 0.0, scale: 1.0 },
+        CoordFrame::Pixels => Normalization::fit(&poses, Some(&valid)).ok_or_else(|| DatasetError::NoValidJoints(name.to_owned()))?,
+    };
+    let poses = poses.iter().map(|p| norm.apply(p)).collect();
+    Ok((Recording { name: name.to_owned(), frames: piece.frames.clone(), poses, valid }, norm))
+}
+
+/// The procedural performer's motion for a piece as a training recording (pixels too).
+pub fn procedural_recording(name: &str, piece: &Piece, style: &Style, seed: u64) -> (Recording, Normalization, Vec<Pose>) {
+    let pixels = perform(&piece.performance.notes, &piece.beats, piece.frames.len(), style, seed);
+    let mut clip = MotionClip::new(CoordFrame::Pixels, None);
+    clip.frames = pixels.iter().enumerate().map(|(i, p)| crate::motion::MotionFrame::new(i as i64, i as f64 / FPS, *p)).collect();
+    let (rec, norm) = recording_from_motion(name, piece, &clip).expect("procedural poses are finite");
+    (rec, norm, pixels)
+}
+
+/// Reads a motion file (`.json`) or an OpenPose directory for a piece.
+pub fn read_motion_for(path: &Path, openpose_frame_offset: i64, min_confidence: f32) -> Result<MotionClip, MotionError> {
+    if path.is_dir() {
+        read_openpose_dir(path, openpose_frame_offset, min_confidence)
+    } else {
+        read_motion_json(path)
+    }
+}
+
+/// A synthetic piece from the composer, as a [`Piece`].
+pub fn synthetic_piece(seed: u64, duration_s: f64) -> Piece {
+    let c = compose(seed, duration_s);
+    let end_s = c.notes.iter().map(|n| n.offset_s).fold(c.duration_s, f64::max);
+    let performance = Performance {
+        notes: c.notes,
+        sustain: c.sustain,
+        tempo_map: TempoMap::constant_bpm(c.bpm),
+        time_signatures: Vec::new(),
+        end_s,
+        track_count: 2,
+    };
+    let beat_source = BeatSource::Annotations(PathBuf::from(format!("composer seed {seed}")));
+    Piece::new(PathBuf::from(format!("synthetic-{seed}.mid")), performance, c.beats, beat_source)
+}
+
+/// Style presets used as distinct players.
+pub fn style_presets() -> Vec<(&'static str, Style)> {
+    vec![("calm", Style::calm()), ("expressive", Style::expressive())]
+}
+
+/// The synthetic corpus: `count` composed pieces of `duration_s`, each played by the style
+/// presets in turn, seeds from `seed`.
+pub fn synthetic_recordings(count: usize, duration_s: f64, seed: u64) -> (Vec<Recording>, Vec<Normalization>) {
+    let styles = style_presets();
+    let mut recordings = Vec::new();
+    let mut norms = Vec::new();
+    for k in 0..count {
+        let piece_seed = seed.wrapping_mul(1000).wrapping_add(k as u64);
+        let piece = synthetic_piece(piece_seed, duration_s);
+        let (style_name, style) = &styles[k % styles.len()];
+        let (rec, norm, _) = procedural_recording(&format!("synthetic-{piece_seed}-{style_name}"), &piece, style, piece_seed);
+        recordings.push(rec);
+        norms.push(norm);
+    }
+    (recordings, norms)
+}
+
+/// The image plane a trained model maps to: the mean of its training pieces' normalizations.
+pub fn image_plane_from(norms: &[Normalization]) -> ImagePlane {
+    if norms.is_empty() {
+        return ImagePlane::default();
+    }
+    let n = norms.len() as f32;
+    ImagePlane {
+        center_x_px: norms.iter().map(|m| m.center_x).sum::<f32>() / n,
+        center_y_px: norms.iter().map(|m| m.center_y).sum::<f32>() / n,
+        scale_px: norms.iter().map(|m| m.scale).sum::<f32>() / n,
+        ..ImagePlane::default()
+    }
+}
+
+/// Mean absolute error per coordinate over valid joints (normalized units, as the paper).
+pub fn mean_absolute_error(predicted: &[Pose], recording: &Recording) -> f64 {
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for ((p, t), valid) in predicted.iter().zip(&recording.poses).zip(&recording.valid) {
+        for j in 0..JOINT_COUNT {
+            if valid[j] {
+                sum += (p.joints[j][0] - t.joints[j][0]).abs() as f64 + (p.joints[j][1] - t.joints[j][1]).abs() as f64;
+                count += 2;
+            }
+        }
+    }
+    if count == 0 { f64::NAN } else { sum / count as f64 }
+}
+
+/// The mean normalized pose over recordings (the mean-pose baseline).
+pub fn mean_pose(recordings: &[Recording]) -> Pose {
+    let mut sum = [[0.0f64; 2]; JOINT_COUNT];
+    let mut count = [0usize; JOINT_COUNT];
+    for r in recordings {
+        for (p, valid) in r.poses.iter().zip(&r.valid) {
+            for j in 0..JOINT_COUNT {
+                if valid[j] {
+                    sum[j][0] += p.joints[j][0] as f64;
+                    sum[j][1] += p.joints[j][1] as f64;
+                    count[j] += 1;
+                }
+            }
+        }
+    }
+    let mut pose = Pose::default();
+    for j in 0..JOINT_COUNT {
+        let c = count[j].max(1) as f64;
+        pose.joints[j] = [(sum[j][0] / c) as f32, (sum[j][1] / c) as f32];
+    }
+    pose
+}
+
+/// MAE of a model on recordings (no smoothing, as the paper's evaluation of raw output).
+pub fn model_mae(model: &PianistModel, recordings: &[Recording], options: &GenerateOptions) -> Vec<f64> {
+    recordings.iter().map(|r| mean_absolute_error(&generate(model, &r.frames, options), r)).collect()
+}

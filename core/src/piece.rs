@@ -1,0 +1,150 @@
+//! A piece ready for the engine: its MIDI, its beats (from the best source available) and the
+//! per-frame inputs.
+
+use std::path::{Path, PathBuf};
+
+use crate::hands::{assign_hands, Hand};
+use crate::frames::{apply_sustain, frames_from_notes, FrameInput};
+use crate::metric::{
+    beat_position_at, beats_constant, beats_from_tempo_map, read_asap_annotations, Beat, Meter,
+    MetricError,
+};
+use crate::motion::{MotionClip, MotionFrame};
+use crate::notes::{frame_time_s, read_midi_file, MidiError, Performance, TrackSelection};
+use crate::skeleton::{CoordFrame, ImagePlane, Pose};
+
+/// Where a piece's beats came from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BeatSource {
+    /// An ASAP-format annotation file.
+    Annotations(PathBuf),
+    /// The MIDI file's tempo map and time signatures.
+    TempoMap,
+    /// A constant tempo and meter.
+    Constant {
+        /// Written beat units per minute.
+        bpm: f64,
+        /// Meter.
+        meter: Meter,
+    },
+    /// No metric structure (the metric rows are all zero).
+    None,
+}
+
+impl std::fmt::Display for BeatSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BeatSource::Annotations(p) => write!(f, "annotations {}", p.display()),
+            BeatSource::TempoMap => write!(f, "the MIDI tempo map"),
+            BeatSource::Constant { bpm, meter } => {
+                write!(f, "constant {bpm} bpm in {}/{}", meter.numerator, meter.denominator)
+            }
+            BeatSource::None => write!(f, "none"),
+        }
+    }
+}
+
+/// How to read a piece.
+#[derive(Clone, Debug, Default)]
+pub struct PieceOptions {
+    /// Which MIDI tracks to read.
+    pub selection: TrackSelection,
+    /// An annotation file; when `None`, `<stem>_annotations.txt` beside the MIDI file is used
+    /// if it exists (the ASAP layout).
+    pub beats_file: Option<PathBuf>,
+    /// A constant tempo and meter: used instead of the MIDI tempo map when given.
+    pub constant_tempo: Option<(f64, Meter)>,
+    /// No metric structure at all.
+    pub no_metric: bool,
+}
+
+/// Why a piece could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum PieceError {
+    /// The MIDI file failed.
+    #[error(transparent)]
+    Midi(#[from] MidiError),
+    /// The beat annotations failed.
+    #[error(transparent)]
+    Beats(#[from] MetricError),
+}
+
+/// A piece ready to run.
+#[derive(Clone, Debug)]
+pub struct Piece {
+    /// The MIDI file it came from.
+    pub midi_path: PathBuf,
+    /// Notes, pedal, tempo map.
+    pub performance: Performance,
+    /// Beats (empty with no metric structure).
+    pub beats: Vec<Beat>,
+    /// Where the beats came from.
+    pub beat_source: BeatSource,
+    /// One input record per frame.
+    pub frames: Vec<FrameInput>,
+}
+
+/// Marks the keys each frame's left hand holds (the hand hint), by the hand split rule.
+fn mark_left_hand(notes: &[crate::notes::Note], frames: &mut [FrameInput]) {
+    for (note, hand) in notes.iter().zip(assign_hands(notes)) {
+        if hand != Hand::Left {
+            continue;
+        }
+        for f in note.frames() {
+            if let Some(frame) = usize::try_from(f).ok().and_then(|f| frames.get_mut(f)) {
+                frame.left_hand.insert(note.pitch);
+            }
+        }
+    }
+}
+
+/// The annotation file ASAP keeps beside a performance: `X.mid` -> `X_annotations.txt`.
+pub fn sibling_annotations(midi: &Path) -> Option<PathBuf> {
+    let stem = midi.file_stem()?.to_str()?;
+    let path = midi.with_file_name(format!("{stem}_annotations.txt"));
+    path.exists().then_some(path)
+}
+
+/// Reads a MIDI file and its beats: an annotation file (given, or beside the MIDI file), else
+/// a constant tempo when given, else the MIDI tempo map; none with `no_metric`.
+pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceError> {
+    let performance = read_midi_file(midi, options.selection)?;
+    let annotations = options.beats_file.clone().or_else(|| sibling_annotations(midi));
+    let (beats, beat_source) = if options.no_metric {
+        (Vec::new(), BeatSource::None)
+    } else if let Some(path) = annotations {
+        (read_asap_annotations(&path)?, BeatSource::Annotations(path))
+    } else if let Some((bpm, meter)) = options.constant_tempo {
+        let end = performance.frame_count() as f64 / crate::notes::FPS;
+        (beats_constant(bpm, meter, 0.0, end), BeatSource::Constant { bpm, meter })
+    } else if let Some(beats) = beats_from_tempo_map(&performance) {
+        (beats, BeatSource::TempoMap)
+    } else {
+        (Vec::new(), BeatSource::None)
+    };
+    Ok(Piece::new(midi.to_owned(), performance, beats, beat_source))
+}
+
+impl Piece {
+    /// A piece from parts already in memory.
+    pub fn new(midi_path: PathBuf, performance: Performance, beats: Vec<Beat>, beat_source: BeatSource) -> Self {
+        let mut frames = frames_from_notes(&performance.notes, &beats, performance.frame_count());
+        apply_sustain(&mut frames, &performance.sustain);
+        mark_left_hand(&performance.notes, &mut frames);
+        Piece { midi_path, performance, beats, beat_source, frames }
+    }
+
+    /// Poses of this piece as a motion clip, with times and beat positions.
+    pub fn clip(&self, poses: &[Pose], coords: CoordFrame, image_plane: Option<ImagePlane>) -> MotionClip {
+        let mut clip = MotionClip::new(coords, image_plane);
+        clip.frames = poses
+            .iter()
+            .enumerate()
+            .map(|(i, pose)| {
+                let time_s = frame_time_s(i as i64);
+                MotionFrame { beat: beat_position_at(&self.beats, time_s), ..MotionFrame::new(i as i64, time_s, *pose) }
+            })
+            .collect();
+        clip
+    }
+}

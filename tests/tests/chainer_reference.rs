@@ -1,0 +1,157 @@
+//! The authors' published Chainer model, run through this project, against the outputs of
+//! their own code (`../shared/data/skeleton-pianist-2019/reference`).
+
+use std::path::{Path, PathBuf};
+
+use pianist_core::generate::{
+    generate, smooth_zero_padded, GenerateOptions, COMPAT_2019_SMOOTH_HALF_WIDTH,
+};
+use pianist_core::model_file::PianistModel;
+use pianist_core::notes::TrackSelection;
+use pianist_core::piece::{load_piece, PieceOptions};
+use pianist_core::window::MetricMode;
+
+fn data_dir() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/skeleton-pianist-2019");
+    if dir.join("model.npz").exists() {
+        return Some(dir);
+    }
+    if std::env::var("CI").as_deref() == Ok("true") {
+        panic!(
+            "{}: the authors' model and reference outputs are missing (CI=true)",
+            dir.display()
+        );
+    }
+    eprintln!("skipping: {} not found", dir.display());
+    None
+}
+
+fn npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let file = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = file.shape().to_vec();
+    let values = match file.dtype() {
+        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float => file
+            .into_vec::<f32>()
+            .unwrap()
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        _ => {
+            let file = npyz::NpyFile::new(&bytes[..]).unwrap();
+            file.into_vec::<i32>()
+                .unwrap()
+                .into_iter()
+                .map(f64::from)
+                .collect()
+        }
+    };
+    (shape, values)
+}
+
+fn pieces(dir: &Path) -> Vec<(String, PathBuf, PathBuf)> {
+    let mut out: Vec<_> = std::fs::read_dir(dir.join("reference"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|r| {
+            let name = r.file_name().unwrap().to_string_lossy().into_owned();
+            let midi = dir.join("example").join(format!("{name}.mid"));
+            (name, midi, r)
+        })
+        .collect();
+    out.sort();
+    assert_eq!(out.len(), 4);
+    out
+}
+
+#[test]
+fn piano_roll_equals_the_authors() {
+    let Some(dir) = data_dir() else { return };
+    for (name, midi, reference) in pieces(&dir) {
+        let options = PieceOptions {
+            selection: TrackSelection::FirstInstrument,
+            no_metric: true,
+            ..Default::default()
+        };
+        let piece = load_piece(&midi, &options).unwrap();
+        let (shape, roll) = npy(&reference.join("pianoroll.npy"));
+        let n = shape[1] as usize;
+        assert_eq!(piece.frames.len(), n, "{name}: frame count");
+        for pitch in 0..128 {
+            for f in 0..n {
+                let ours = piece.frames[f].keys_down.contains(pitch as u8);
+                assert_eq!(
+                    ours,
+                    roll[pitch * n + f] > 0.5,
+                    "{name}: pitch {pitch} frame {f}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn raw_smoothed_and_pixel_output_equal_the_authors() {
+    let Some(dir) = data_dir() else { return };
+    let model =
+        PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
+    for (name, midi, reference) in pieces(&dir) {
+        let options = PieceOptions {
+            selection: TrackSelection::FirstInstrument,
+            no_metric: true,
+            ..Default::default()
+        };
+        let piece = load_piece(&midi, &options).unwrap();
+        let n = piece.frames.len();
+        let raw_options = GenerateOptions {
+            metric: MetricMode::Off,
+            smooth: false,
+            compat_2019: true,
+            ..Default::default()
+        };
+        let raw = generate(&model, &piece.frames, &raw_options);
+        let (shape, expected) = npy(&reference.join("raw_eval.npy"));
+        assert_eq!(shape, [n as u64 - 60, 16]);
+        let mut max_diff = 0.0f64;
+        for k in 0..n - 60 {
+            let ours = raw[k + 30].to_interleaved();
+            for v in 0..16 {
+                max_diff = max_diff.max((ours[v] as f64 - expected[k * 16 + v]).abs());
+            }
+        }
+        eprintln!("{name}: raw max abs diff {max_diff:e}");
+        assert!(max_diff < 1e-4, "{name}: raw differs by {max_diff}");
+
+        // The authors' 7-frame zero-padded smoothing over the frames their script covers.
+        let mut smooth = raw.clone();
+        let inner = smooth_zero_padded(&raw[30..n - 30], COMPAT_2019_SMOOTH_HALF_WIDTH);
+        smooth[30..n - 30].copy_from_slice(&inner);
+        let (_, expected) = npy(&reference.join("smoothed_eval.npy"));
+        let mut max_diff = 0.0f64;
+        for k in 0..n - 60 {
+            let ours = smooth[k + 30].to_interleaved();
+            for v in 0..16 {
+                max_diff = max_diff.max((ours[v] as f64 - expected[k * 16 + v]).abs());
+            }
+        }
+        eprintln!("{name}: smoothed max abs diff {max_diff:e}");
+        assert!(max_diff < 1e-4, "{name}: smoothed differs by {max_diff}");
+
+        let plane = model.image_plane();
+        let (shape, expected) = npy(&reference.join("pixels_eval.npy"));
+        assert_eq!(shape, [n as u64, 8, 2]);
+        let mut max_px = 0.0f64;
+        for f in 0..n {
+            let px = plane.to_pixels(&smooth[f]);
+            for j in 0..8 {
+                for c in 0..2 {
+                    max_px = max_px.max(
+                        (px.joints[j][c].trunc() as f64 - expected[(f * 8 + j) * 2 + c]).abs(),
+                    );
+                }
+            }
+        }
+        eprintln!("{name}: pixels max abs diff {max_px}");
+        assert!(max_px <= 1.0, "{name}: pixels differ by {max_px}");
+    }
+}
