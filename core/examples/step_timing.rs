@@ -1,33 +1,37 @@
-//! Times the pieces of one training step (forward, backward, optimizer) with burn.
+//! Times one training step with burn (forward, backward, Adam) on 16 strips of 64 frames, the
+//! batch torch_ref.py trains on: `cargo run --release -p pianist-core --example step_timing`.
 use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
-use pianist_core::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
-use pianist_core::window::{METRIC_LEN, ROLL_LEN};
+use pianist_core::model::{default_device, to_vec, ModelConfig};
+use pianist_core::window::{strip_columns, METRIC_ROWS, PITCHES};
 
 fn main() {
-    let n: usize = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(64);
+    let (b, t) = (16usize, 64usize);
+    let width = strip_columns(t);
     let device = default_device().autodiff();
     let mut net = ModelConfig::default().init(&device);
-    let roll: Vec<f32> = (0..n * ROLL_LEN).map(|i| ((i * 7919) % 20 == 0) as u8 as f32).collect();
-    let metric = vec![0.0f32; n * METRIC_LEN];
+    let roll: Vec<f32> = (0..b * PITCHES * width).map(|i| ((i * 7919) % 20 == 0) as u8 as f32).collect();
+    let metric = vec![0.0f32; b * METRIC_ROWS * width];
     let mut opt = AdamConfig::new().init();
-    for _ in 0..3 {
-        let t = Instant::now();
-        let r = roll_tensor(roll.clone(), n, 1, &device);
-        let m = metric_tensor(metric.clone(), n, &device);
-        let f = net.features(r.clone(), m.clone());
-        let _ = to_vec(f.clone().sum());
-        let t_feat = t.elapsed();
-        let (y, _) = net.forward_sequence(r, m, 1, None);
+    for _ in 0..4 {
+        let started = Instant::now();
+        let r = Tensor::from_data(TensorData::new(roll.clone(), [b, 1, PITCHES, width]), &device);
+        let m = Tensor::from_data(TensorData::new(metric.clone(), [b, 1, METRIC_ROWS, width]), &device);
+        let (y, _) = net.forward_strips(r, m, t, None);
         let loss = y.abs().sum();
         let _ = to_vec(loss.clone());
-        let t_fwd = t.elapsed();
+        let forward = started.elapsed();
         let grads = GradientsParams::from_grads(loss.backward(), &net);
-        let t_bwd = t.elapsed();
+        let backward = started.elapsed();
         net = opt.step(1e-3, net, grads);
-        let t_opt = t.elapsed();
-        println!("n={n} features {:?} fwd {:?} bwd {:?} opt {:?} => {:.0} frames/s", t_feat, t_fwd - t_feat, t_bwd - t_fwd, t_opt - t_bwd, n as f64 / t_opt.as_secs_f64());
+        let total = started.elapsed();
+        println!(
+            "forward {forward:?} backward {:?} adam {:?} => {:.0} frames/s",
+            backward - forward,
+            total - backward,
+            (b * t) as f64 / total.as_secs_f64()
+        );
     }
 }

@@ -66,8 +66,9 @@ impl ModelStepper {
     }
 }
 
+/// Both variants are boxed: each is large, and the engine moves between threads at start-up.
 enum Core {
-    Model(ModelStepper),
+    Model(Box<ModelStepper>),
     Procedural(Box<ProceduralPerformer>),
 }
 
@@ -91,7 +92,7 @@ impl LiveEngine {
             Generator::Model(model) => {
                 let plane = model.image_plane();
                 let stepper = ModelStepper { model, state: None, device: default_device() };
-                (Core::Model(stepper), plane)
+                (Core::Model(Box::new(stepper)), plane)
             }
             Generator::Procedural { style, seed } => {
                 (Core::Procedural(Box::new(ProceduralPerformer::new(style, seed))), ImagePlane::default())
@@ -249,6 +250,19 @@ mod tests {
         // After a reset the engine starts over, as at the start of a piece.
         engine.reset();
         assert!(engine.push_live(&frames[0]).is_none());
+    }
+
+    #[test]
+    fn procedural_mode_has_zero_latency_and_stays_on_the_canvas() {
+        let mut engine = LiveEngine::new(Generator::Procedural { style: Style::expressive(), seed: 3 }, true);
+        assert_eq!(engine.latency_frames(false), 0);
+        for f in piece(120) {
+            let out = engine.push_live(&f).expect("a pose every frame");
+            assert_eq!(out.frames_behind, 0);
+            assert!(out.pixels.joints.iter().all(|[x, y]| (0.0..720.0).contains(x) && (0.0..480.0).contains(y)));
+            let back = engine.image_plane().to_pixels(&out.normalized);
+            assert!((back.joints[4][0] - out.pixels.joints[4][0]).abs() < 1e-3);
+        }
     }
 
     #[test]

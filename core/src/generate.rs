@@ -5,7 +5,12 @@ use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState}
 use crate::model_file::PianistModel;
 use crate::skeleton::{Pose, POSE_VALUES};
 use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
-use crate::window::{piece_window_channels, MetricMode, METRIC_LEN, PAST_FRAMES, ROLL_LEN, WINDOW_FRAMES};
+use burn::prelude::{Tensor, TensorData};
+
+use crate::window::{
+    piece_strip, piece_window_channels, strip_columns, MetricMode, METRIC_LEN, METRIC_ROWS, PAST_FRAMES, PITCHES, ROLL_LEN,
+    WINDOW_FRAMES,
+};
 
 /// Frames the authors' script leaves out at each end of a piece (windows must fit inside).
 pub const COMPAT_2019_MARGIN: usize = PAST_FRAMES;
@@ -48,18 +53,24 @@ pub fn run_model(model: &PianistModel, frames: &[FrameInput], range: std::ops::R
     let mut start = range.start;
     while start < range.end {
         let n = chunk.min(range.end - start);
-        let mut roll = vec![0.0f32; n * ROLL_LEN * channels];
-        let mut metric = vec![0.0f32; n * METRIC_LEN];
-        for i in 0..n {
-            let r = &mut roll[i * ROLL_LEN * channels..(i + 1) * ROLL_LEN * channels];
-            piece_window_channels(frames, start + i, options.metric, channels, r, &mut metric[i * METRIC_LEN..(i + 1) * METRIC_LEN]);
-        }
-        let (y, s) = model.net.forward_sequence(
-            roll_tensor(roll, n, channels, &device),
-            metric_tensor(metric, n, &device),
-            1,
-            state,
-        );
+        let (y, s) = if model.net.batch_norm_per_window {
+            // Per-window statistics need each window on its own.
+            let mut roll = vec![0.0f32; n * ROLL_LEN * channels];
+            let mut metric = vec![0.0f32; n * METRIC_LEN];
+            for i in 0..n {
+                let r = &mut roll[i * ROLL_LEN * channels..(i + 1) * ROLL_LEN * channels];
+                piece_window_channels(frames, start + i, options.metric, channels, r, &mut metric[i * METRIC_LEN..(i + 1) * METRIC_LEN]);
+            }
+            model.net.forward_sequence(roll_tensor(roll, n, channels, &device), metric_tensor(metric, n, &device), 1, state)
+        } else {
+            let width = strip_columns(n);
+            let mut roll = vec![0.0f32; channels * PITCHES * width];
+            let mut metric = vec![0.0f32; METRIC_ROWS * width];
+            piece_strip(frames, start, n, options.metric, channels, &mut roll, &mut metric);
+            let roll = Tensor::from_data(TensorData::new(roll, [1, channels, PITCHES, width]), &device);
+            let metric = Tensor::from_data(TensorData::new(metric, [1, 1, METRIC_ROWS, width]), &device);
+            model.net.forward_strips(roll, metric, n, state)
+        };
         state = Some(s);
         let values = to_vec(y);
         out.extend(values.chunks_exact(POSE_VALUES).map(Pose::from_interleaved));

@@ -297,6 +297,70 @@ impl PianistNet {
         self.recurrent(features.reshape([batch, n / batch.max(1), f]), state)
     }
 
+    /// Sequence path over strips: `batch` strips of `time + 59` columns, each holding the
+    /// windows of `time` consecutive frames side by side. The convolutions run once over each
+    /// strip instead of once per window (the windows overlap in 59 of 60 columns); per-window
+    /// features are then gathered by pooling phase. Equal to [`Self::forward_sequence`] on the
+    /// same windows in eval mode (in train mode BatchNorm's batch statistics cover the strip).
+    ///
+    /// `roll`: `[batch, roll_channels, 128, time + 59]`, `metric`: `[batch, 1, 3, time + 59]`
+    /// -> `[batch, time, 16]` and the final state.
+    pub fn forward_strips(
+        &self,
+        roll: Tensor<4>,
+        metric: Tensor<4>,
+        time: usize,
+        state: Option<NetState>,
+    ) -> (Tensor<3>, NetState) {
+        let [batch, ..] = roll.dims();
+        let x = self.conv1.forward(roll); // [b, 10, 124, time + 55]
+        let x = self.activation.forward(self.normalize(self.bn1.as_ref(), x));
+        // Window k pools time columns from k: phase k % 2 of the strip.
+        let [pt1, pt2] = [self.pool1.kernel_size[1], self.pool2.kernel_size[1]];
+        let mut second = Vec::new(); // [phase1][phase2] -> [b, 20, 19, cols]
+        for p in 0..pt1 {
+            let pooled = self.pool1.forward(x.clone().narrow(3, p, x.dims()[3] - p)); // [b, 10, 42, _]
+            let y = self.conv2.forward(pooled); // [b, 20, 38, _]
+            let y = self.activation.forward(self.normalize(self.bn2.as_ref(), y));
+            let phases: Vec<Tensor<4>> = (0..pt2)
+                .map(|q| self.pool2.forward(y.clone().narrow(3, q, y.dims()[3] - q)))
+                .collect();
+            second.push(phases);
+        }
+        let window_cols = second[0][0].dims()[3].min(self.roll_window_cols());
+        let per_frame: Vec<Tensor<4>> = (0..time)
+            .map(|k| {
+                let (p, s) = (k % pt1, k / pt1);
+                let (q, u) = (s % pt2, s / pt2);
+                second[p][q].clone().narrow(3, u, window_cols) // [b, 20, 19, 12]
+            })
+            .collect();
+        let maps: Tensor<5> = Tensor::stack(per_frame, 1); // [b, t, 20, 19, 12]
+        let flat: Tensor<2> = maps.flatten::<3>(2, 4).reshape([batch * time, self.roll_fc.weight.dims()[0]]);
+        let roll_feature = self.activation.forward(self.roll_fc.forward(flat)); // [b * t, 50]
+        let features = match (&self.metric_conv, &self.metric_fc) {
+            (Some(conv), Some(fc)) => {
+                let c = self.activation.forward(conv.forward(metric)); // [b, 5, 1, time + 55]
+                let cols = c.dims()[3];
+                let phases: Vec<Tensor<4>> = (0..2).map(|p| self.metric_pool.forward(c.clone().narrow(3, p, cols - p))).collect();
+                let per_frame: Vec<Tensor<4>> = (0..time).map(|k| phases[k % 2].clone().narrow(3, k / 2, (WINDOW_FRAMES - 4) / 2)).collect();
+                let maps: Tensor<5> = Tensor::stack(per_frame, 1); // [b, t, 5, 1, 28]
+                let flat: Tensor<2> = maps.flatten::<3>(2, 4).reshape([batch * time, fc.weight.dims()[0]]);
+                let c = self.activation.forward(fc.forward(flat)); // [b * t, 10]
+                Tensor::cat(vec![roll_feature, c], 1)
+            }
+            _ => roll_feature,
+        };
+        let f = features.dims()[1];
+        self.recurrent(features.reshape([batch, time, f]), state)
+    }
+
+    /// Time columns of one window's final pooled map (12 for the default).
+    fn roll_window_cols(&self) -> usize {
+        let w = ceil_pool_len(WINDOW_FRAMES - 4, self.pool1.kernel_size[1]) - 4;
+        ceil_pool_len(w, self.pool2.kernel_size[1])
+    }
+
     /// Streaming step: one window, batch 1. `roll`: `[1, c, 128, 60]`, `metric`: `[1, 1, 3, 60]`
     /// -> `[1, 16]` and the state for the next frame.
     pub fn step(&self, roll: Tensor<4>, metric: Tensor<4>, state: Option<NetState>) -> (Tensor<2>, NetState) {
@@ -369,6 +433,41 @@ mod tests {
             for (k, v) in to_vec(out).iter().enumerate() {
                 let expected = seq[i * POSE_VALUES + k];
                 assert!((v - expected).abs() < 1e-5, "frame {i} value {k}: {v} vs {expected}");
+            }
+        }
+    }
+
+    #[test]
+    fn strip_path_equals_the_window_path() {
+        use crate::frames::FrameInput;
+        use crate::window::{piece_strip, piece_window, strip_columns, MetricMode};
+        let device = default_device();
+        for config in [ModelConfig::default(), ModelConfig { metric_branch: false, ..Default::default() }] {
+            let net = config.init(&device);
+            let frames: Vec<FrameInput> = (0..40)
+                .map(|i| {
+                    let mut f = FrameInput::default();
+                    f.keys_down.insert((30 + i * 7 % 60) as u8);
+                    f.metric = if i % 4 == 0 { crate::metric::MetricClass::Beat } else { crate::metric::MetricClass::NoBeat };
+                    f
+                })
+                .collect();
+            let (t, first) = (9, 13);
+            let width = strip_columns(t);
+            let (mut roll, mut metric) = (vec![0.0; PITCHES * width], vec![0.0; METRIC_ROWS * width]);
+            piece_strip(&frames, first, t, MetricMode::On, 1, &mut roll, &mut metric);
+            let roll_t = Tensor::from_data(TensorData::new(roll, [1, 1, PITCHES, width]), &device);
+            let metric_t = Tensor::from_data(TensorData::new(metric, [1, 1, METRIC_ROWS, width]), &device);
+            let (strip_out, _) = net.forward_strips(roll_t, metric_t, t, None);
+            let (mut w, mut wm) = (vec![0.0; t * ROLL_LEN], vec![0.0; t * METRIC_LEN]);
+            for k in 0..t {
+                piece_window(&frames, first + k, MetricMode::On, &mut w[k * ROLL_LEN..(k + 1) * ROLL_LEN], &mut wm[k * METRIC_LEN..(k + 1) * METRIC_LEN]);
+            }
+            let (window_out, _) = net.forward_sequence(roll_tensor(w, t, 1, &device), metric_tensor(wm, t, &device), 1, None);
+            let (a, b) = (to_vec(strip_out), to_vec(window_out));
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() < 1e-5, "{x} vs {y}");
             }
         }
     }

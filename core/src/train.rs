@@ -20,10 +20,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::frames::FrameInput;
-use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState, PianistNet};
+use crate::model::{default_device, to_vec, ModelConfig, NetState, PianistNet};
 use crate::model_file::{ModelError, PianistModel};
 use crate::skeleton::{Pose, JOINT_COUNT, LIMBS, POSE_VALUES};
-use crate::window::{piece_window_channels, MetricMode, METRIC_LEN, ROLL_LEN};
+use crate::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES};
 
 /// One piece to learn from: per-frame inputs and the normalized target poses.
 #[derive(Clone, Debug)]
@@ -209,9 +209,10 @@ struct StepBatch {
 fn build_step(recordings: &[Recording], chunks: &[Option<ChunkRef>], t_len: usize, mode: MetricMode, channels: usize) -> StepBatch {
     let b = chunks.len();
     let n = b * t_len;
+    let width = strip_columns(t_len);
     let mut batch = StepBatch {
-        roll: vec![0.0; n * ROLL_LEN * channels],
-        metric: vec![0.0; n * METRIC_LEN],
+        roll: vec![0.0; b * channels * PITCHES * width],
+        metric: vec![0.0; b * METRIC_ROWS * width],
         target: vec![0.0; n * POSE_VALUES],
         mask: vec![0.0; n * POSE_VALUES],
         limb_mask: vec![0.0; n * LIMBS.len() * 2],
@@ -227,14 +228,15 @@ fn build_step(recordings: &[Recording], chunks: &[Option<ChunkRef>], t_len: usiz
             batch.keep_state[s] = 0.0;
         }
         let rec = &recordings[chunk.recording];
+        let roll = &mut batch.roll[s * channels * PITCHES * width..(s + 1) * channels * PITCHES * width];
+        let metric = &mut batch.metric[s * METRIC_ROWS * width..(s + 1) * METRIC_ROWS * width];
+        piece_strip(&rec.frames, chunk.start, t_len, mode, channels, roll, metric);
         for t in 0..t_len {
             let f = chunk.start + t;
             if f >= rec.frames.len() {
                 break;
             }
             let i = s * t_len + t;
-            let roll = &mut batch.roll[i * ROLL_LEN * channels..(i + 1) * ROLL_LEN * channels];
-            piece_window_channels(&rec.frames, f, mode, channels, roll, &mut batch.metric[i * METRIC_LEN..(i + 1) * METRIC_LEN]);
             let values = rec.poses[f].to_interleaved();
             batch.target[i * POSE_VALUES..(i + 1) * POSE_VALUES].copy_from_slice(&values);
             let valid = rec.valid[f];
@@ -368,12 +370,10 @@ pub fn train(
                 };
                 NetState { lstm1: k(s.lstm1), lstm2: k(s.lstm2) }
             });
-            let (out, new_state) = net.forward_sequence(
-                roll_tensor(batch.roll.clone(), n, channels, &device),
-                metric_tensor(batch.metric.clone(), n, &device),
-                b,
-                state,
-            );
+            let width = strip_columns(config.chunk_frames);
+            let roll = Tensor::from_data(TensorData::new(batch.roll.clone(), [b, channels, PITCHES, width]), &device);
+            let metric = Tensor::from_data(TensorData::new(batch.metric.clone(), [b, 1, METRIC_ROWS, width]), &device);
+            let (out, new_state) = net.forward_strips(roll, metric, config.chunk_frames, state);
             state = Some(new_state.detach());
             let (loss_value, mae) = loss(out.reshape([n, POSE_VALUES]), &batch, limb_term, &device);
             let loss_host = to_vec(loss_value.clone())[0] as f64;

@@ -105,6 +105,44 @@ pub fn piece_window_channels(
     }
 }
 
+/// Columns of a strip holding the windows of `frames` consecutive frames.
+pub fn strip_columns(frames: usize) -> usize {
+    frames + WINDOW_FRAMES - 1
+}
+
+/// Fills a strip: the columns of frames `first - 30 .. first + frames + 29` of a piece in one
+/// `[channel][pitch][column]` roll and `[row][column]` metric matrix, zero outside the piece.
+/// Window `k` of the strip (the window of frame `first + k`) is columns `k .. k + 60`.
+pub fn piece_strip(
+    piece: &[FrameInput],
+    first: usize,
+    frames: usize,
+    mode: MetricMode,
+    channels: usize,
+    roll: &mut [f32],
+    metric: &mut [f32],
+) {
+    let width = strip_columns(frames);
+    roll[..channels * PITCHES * width].fill(0.0);
+    metric[..METRIC_ROWS * width].fill(0.0);
+    for column in 0..width {
+        let index = first as i64 - PAST_FRAMES as i64 + column as i64;
+        let Some(frame) = usize::try_from(index).ok().and_then(|i| piece.get(i)) else { continue };
+        let mut bits = frame.keys_down.0;
+        while bits != 0 {
+            let pitch = bits.trailing_zeros() as usize;
+            roll[pitch * width + column] = 1.0;
+            if channels > 1 && frame.left_hand.contains(pitch as u8) {
+                roll[(PITCHES + pitch) * width + column] = 1.0;
+            }
+            bits &= bits - 1;
+        }
+        if mode == MetricMode::On {
+            metric[frame.metric.row() * width + column] = 1.0;
+        }
+    }
+}
+
 /// The last 60 frames of a stream, newest last; a fixed array so pushing never allocates.
 #[derive(Clone)]
 pub struct FrameRing {
@@ -223,6 +261,29 @@ mod tests {
                 piece_window(&frames[..=i], i - FUTURE_FRAMES, MetricMode::On, &mut b, &mut bm);
                 assert_eq!(a, b, "frame {i}");
                 assert_eq!(am, bm, "frame {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn strip_columns_are_the_windows_side_by_side() {
+        let frames: Vec<FrameInput> = (0..50).map(|i| frame((i * 3 % 128) as u8, MetricClass::Beat)).collect();
+        let (t, first) = (7, 20);
+        let width = strip_columns(t);
+        let (mut roll, mut metric) = (vec![0.0; 2 * PITCHES * width], vec![0.0; METRIC_ROWS * width]);
+        piece_strip(&frames, first, t, MetricMode::On, 1, &mut roll, &mut metric);
+        let (mut w, mut wm) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
+        for k in 0..t {
+            piece_window(&frames, first + k, MetricMode::On, &mut w, &mut wm);
+            for p in 0..PITCHES {
+                for c in 0..WINDOW_FRAMES {
+                    assert_eq!(w[p * WINDOW_FRAMES + c], roll[p * width + k + c]);
+                }
+            }
+            for r in 0..METRIC_ROWS {
+                for c in 0..WINDOW_FRAMES {
+                    assert_eq!(wm[r * WINDOW_FRAMES + c], metric[r * width + k + c]);
+                }
             }
         }
     }

@@ -9,6 +9,7 @@ use pianist_core::generate::{
 use pianist_core::model_file::PianistModel;
 use pianist_core::notes::TrackSelection;
 use pianist_core::piece::{load_piece, PieceOptions};
+use pianist_core::skeleton::Pose;
 use pianist_core::window::MetricMode;
 
 fn data_dir() -> Option<PathBuf> {
@@ -47,6 +48,25 @@ fn npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
         }
     };
     (shape, values)
+}
+
+/// Largest |ours - reference| over frames `30..n-30` (reference row k = frame k + 30), and the
+/// frame where it is.
+fn max_diff(ours: &[Pose], reference: &[f64], skip: impl Fn(usize) -> bool) -> (f64, usize) {
+    let n = ours.len();
+    let mut worst = (0.0f64, 0usize);
+    for k in 0..n - 60 {
+        if skip(k + 30) {
+            continue;
+        }
+        for (v, value) in ours[k + 30].to_interleaved().iter().enumerate() {
+            let d = (*value as f64 - reference[k * 16 + v]).abs();
+            if d > worst.0 {
+                worst = (d, k + 30);
+            }
+        }
+    }
+    worst
 }
 
 fn pieces(dir: &Path) -> Vec<(String, PathBuf, PathBuf)> {
@@ -112,30 +132,18 @@ fn raw_smoothed_and_pixel_output_equal_the_authors() {
         let raw = generate(&model, &piece.frames, &raw_options);
         let (shape, expected) = npy(&reference.join("raw_eval.npy"));
         assert_eq!(shape, [n as u64 - 60, 16]);
-        let mut max_diff = 0.0f64;
-        for k in 0..n - 60 {
-            let ours = raw[k + 30].to_interleaved();
-            for v in 0..16 {
-                max_diff = max_diff.max((ours[v] as f64 - expected[k * 16 + v]).abs());
-            }
-        }
-        eprintln!("{name}: raw max abs diff {max_diff:e}");
-        assert!(max_diff < 1e-4, "{name}: raw differs by {max_diff}");
+        let (diff, frame) = max_diff(&raw, &expected, |_| false);
+        eprintln!("{name}: raw max abs diff {diff:e} (frame {frame})");
+        assert!(diff < 1e-4, "{name}: raw differs by {diff} at frame {frame}");
 
         // The authors' 7-frame zero-padded smoothing over the frames their script covers.
         let mut smooth = raw.clone();
         let inner = smooth_zero_padded(&raw[30..n - 30], COMPAT_2019_SMOOTH_HALF_WIDTH);
         smooth[30..n - 30].copy_from_slice(&inner);
         let (_, expected) = npy(&reference.join("smoothed_eval.npy"));
-        let mut max_diff = 0.0f64;
-        for k in 0..n - 60 {
-            let ours = smooth[k + 30].to_interleaved();
-            for v in 0..16 {
-                max_diff = max_diff.max((ours[v] as f64 - expected[k * 16 + v]).abs());
-            }
-        }
-        eprintln!("{name}: smoothed max abs diff {max_diff:e}");
-        assert!(max_diff < 1e-4, "{name}: smoothed differs by {max_diff}");
+        let (diff, frame) = max_diff(&smooth, &expected, |_| false);
+        eprintln!("{name}: smoothed max abs diff {diff:e} (frame {frame})");
+        assert!(diff < 1e-4, "{name}: smoothed differs by {diff} at frame {frame}");
 
         let plane = model.image_plane();
         let (shape, expected) = npy(&reference.join("pixels_eval.npy"));
@@ -153,5 +161,27 @@ fn raw_smoothed_and_pixel_output_equal_the_authors() {
         }
         eprintln!("{name}: pixels max abs diff {max_px}");
         assert!(max_px <= 1.0, "{name}: pixels differ by {max_px}");
+    }
+}
+
+#[test]
+fn per_window_batch_norm_equals_what_the_authors_script_computes() {
+    let Some(dir) = data_dir() else { return };
+    let mut model = PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
+    model.net.batch_norm_per_window = true;
+    for (name, midi, reference) in pieces(&dir) {
+        let options = PieceOptions { selection: TrackSelection::FirstInstrument, no_metric: true, ..Default::default() };
+        let piece = load_piece(&midi, &options).unwrap();
+        let raw = generate(&model, &piece.frames, &GenerateOptions { metric: MetricMode::Off, smooth: false, compat_2019: true, ..Default::default() });
+        let (_, expected) = npy(&reference.join("raw_train.npy"));
+        // Silent windows normalize rounding noise (variance ~0): skip them, and the frames after
+        // one while the LSTM state still carries it (2 s).
+        let silent: Vec<bool> = (0..piece.frames.len())
+            .map(|f| (f.saturating_sub(30)..(f + 30).min(piece.frames.len())).all(|g| piece.frames[g].keys_down.is_empty()))
+            .collect();
+        let skip = |f: usize| silent[f.saturating_sub(60)..=f].iter().any(|&s| s);
+        let (diff, frame) = max_diff(&raw, &expected, skip);
+        eprintln!("{name}: per-window BatchNorm max abs diff {diff:e} (frame {frame})");
+        assert!(diff < 1e-3, "{name}: per-window output differs by {diff} at frame {frame}");
     }
 }

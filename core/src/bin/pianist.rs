@@ -1,5 +1,6 @@
 //! `pianist`: the Skeleton Pianist engine on MIDI files from the command line.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -390,6 +391,10 @@ fn run_train(args: TrainArgs) -> Result<()> {
         }
         TrainEvent::Epoch(record) => {
             bar.set_position(record.epoch as u64);
+            if !std::io::stderr().is_terminal() {
+                // No bar is drawn off a terminal: log a line per epoch instead.
+                eprintln!("epoch {} loss {:.4} joint MAE {:.4} {:.0} frames/s", record.epoch, record.loss, record.joint_mae, record.frames_per_s);
+            }
             last = Some(record.clone());
         }
     })?;
