@@ -671,7 +671,24 @@ pub fn read_motion_json_with_source(
     // than a complaint about whichever field differs first.
     let header: HeaderIn = serde_json::from_slice(&bytes).map_err(|e| json_error(path, e))?;
     check_header(&header).map_err(invalid)?;
-    let doc: DocumentIn = serde_json::from_slice(&bytes).map_err(|e| json_error(path, e))?;
+    let doc: DocumentIn = serde_json::from_slice(&bytes).map_err(|e| {
+        let value: Value = serde_json::from_slice(&bytes).unwrap_or_default();
+        let frames = value["frames"]
+            .as_array()
+            .map(Vec::as_slice)
+            .unwrap_or_default();
+        frames
+            .iter()
+            .enumerate()
+            .find_map(|(i, frame)| {
+                let problem = f32_overflow(frame)?;
+                Some(invalid(format!(
+                    "frames[{i}] (index {}): {problem}",
+                    frame["index"]
+                )))
+            })
+            .unwrap_or_else(|| json_error(path, e))
+    })?;
 
     if !(doc.fps.is_finite() && doc.fps > 0.0) {
         return Err(invalid(format!(
@@ -706,14 +723,11 @@ pub fn read_motion_json_with_source(
         return Err(invalid(problem));
     }
 
-    let texts = std::str::from_utf8(&bytes)
-        .map(|text| frame_number_texts(text, true))
-        .unwrap_or_default();
     let mut frames = Vec::with_capacity(doc.frames.len());
     for (i, raw) in doc.frames.into_iter().enumerate() {
         let index = raw.index;
         let frame = raw
-            .into_frame(texts.get(i))
+            .into_frame()
             .map_err(|p| invalid(format!("frames[{i}] (index {index}): {p}")))?;
         if let Some(prev) = frames.last().map(|f: &MotionFrame| f.index) {
             if index <= prev {
@@ -767,6 +781,13 @@ pub fn read_motion_jsonl(path: &Path) -> Result<MotionClip, MotionError> {
                 break;
             }
             Err(e) => {
+                let value: Value = serde_json::from_str(line).unwrap_or_default();
+                if let Some(problem) = f32_overflow(&value) {
+                    return Err(invalid(format!(
+                        "line {line_no} (index {}): {problem}",
+                        value["index"]
+                    )));
+                }
                 let message = e.to_string();
                 let suffix = format!(" at line {} column {}", e.line(), e.column());
                 let what = if e.is_data() {
@@ -795,7 +816,7 @@ pub fn read_motion_jsonl(path: &Path) -> Result<MotionClip, MotionError> {
         }
         let index = raw.index;
         let frame = raw
-            .into_frame(frame_number_texts(line, false).first())
+            .into_frame()
             .map_err(|p| invalid(format!("line {line_no} (index {index}): {p}")))?;
         if let Some(prev) = frames.last().map(|f| f.index).filter(|&prev| index <= prev) {
             return Err(invalid(format!(
@@ -875,7 +896,9 @@ struct FrameIn {
     time_s: Option<f64>,
     #[serde(default)]
     beat: Option<f64>,
-    joints: Vec<[Option<f64>; 2]>,
+    /// Read straight to f32, exactly (serde_json's `float_roundtrip`); through f64 would round
+    /// twice.
+    joints: Vec<[Option<f32>; 2]>,
     #[serde(default)]
     valid: Option<Vec<bool>>,
     /// Only in JSON Lines.
@@ -884,19 +907,11 @@ struct FrameIn {
 }
 
 impl FrameIn {
-    /// The frame, checked, with numbers re-read exactly from `texts` where they were found.
-    fn into_frame(self, texts: Option<&FrameNumberTexts>) -> Result<MotionFrame, String> {
-        let texts = texts.copied().unwrap_or_default();
-        let exact = |text: Option<&str>, serde_value: f64| {
-            text.and_then(|t| t.parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .unwrap_or(serde_value)
-        };
+    /// The frame, checked.
+    fn into_frame(self) -> Result<MotionFrame, String> {
         let time_s = self
             .time_s
             .ok_or("\"time_s\" is missing or null; it must be a finite number")?;
-        let time_s = exact(texts.time_s, time_s);
-        let beat = self.beat.map(|b| exact(texts.beat, b));
         if self.joints.len() != JOINT_COUNT {
             return Err(format!(
                 "{} joints; expected {JOINT_COUNT}",
@@ -907,16 +922,8 @@ impl FrameIn {
         for (j, (out, raw)) in pose.joints.iter_mut().zip(&self.joints).enumerate() {
             for (axis, (slot, value)) in out.iter_mut().zip(raw).enumerate() {
                 let name = || format!("joint {} {}", JOINT_NAMES[j], ["x", "y"][axis]);
-                let value = value
+                *slot = value
                     .ok_or_else(|| format!("{} is null; it must be a finite number", name()))?;
-                if !(value as f32).is_finite() {
-                    return Err(format!("{} = {value} does not fit a 32-bit float", name()));
-                }
-                // Straight from the text to f32: through f64 would round twice.
-                *slot = texts.joints[j][axis]
-                    .and_then(|t| t.parse::<f32>().ok())
-                    .filter(|v| v.is_finite())
-                    .unwrap_or(value as f32);
             }
         }
         let valid = match self.valid {
@@ -928,11 +935,26 @@ impl FrameIn {
         Ok(MotionFrame {
             index: self.index,
             time_s,
-            beat,
+            beat: self.beat,
             pose,
             valid,
         })
     }
+}
+
+/// Names a coordinate of `frame` too large for f32, which serde refuses with only "number out
+/// of range"; `frame` is the frame object read again, with f64 numbers.
+fn f32_overflow(frame: &Value) -> Option<String> {
+    let joints = frame.get("joints")?.as_array()?;
+    joints.iter().zip(JOINT_NAMES).find_map(|(xy, name)| {
+        let xy = xy.as_array()?;
+        xy.iter().zip(["x", "y"]).find_map(|(v, axis)| {
+            let v = v.as_f64().filter(|v| (*v as f32).is_infinite())?;
+            Some(format!(
+                "joint {name} {axis} = {v} does not fit a 32-bit float"
+            ))
+        })
+    })
 }
 
 /// A JSON error as the user should see it: syntax errors are "not valid JSON", structure errors
@@ -1174,7 +1196,7 @@ fn quote_non_finite_tokens(bytes: &[u8]) -> Cow<'_, [u8]> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Layout and exact numbers
+// Layout
 
 /// The layout of motion JSON: compact, except that the document form puts each top-level field
 /// and each frame on its own line.
@@ -1277,106 +1299,6 @@ impl serde_json::ser::Formatter for MotionFormatter {
     fn begin_object_value<W: ?Sized + Write>(&mut self, writer: &mut W) -> io::Result<()> {
         writer.write_all(if self.at_top() { b": " } else { b":" })
     }
-}
-
-/// The literal text of one frame's numbers, as found by [`frame_number_texts`].
-#[derive(Clone, Copy, Default)]
-struct FrameNumberTexts<'a> {
-    time_s: Option<&'a str>,
-    beat: Option<&'a str>,
-    joints: [[Option<&'a str>; 2]; JOINT_COUNT],
-}
-
-/// Where a container sits while [`frame_number_texts`] walks the text.
-enum Level<'a> {
-    /// An object and the key of the value being read (`None` while a key is expected).
-    Object(Option<&'a str>),
-    /// An array and the index of the value being read.
-    Array(usize),
-}
-
-/// Finds the literal text of every frame's numbers in JSON that serde_json has already parsed.
-///
-/// serde_json without its `float_roundtrip` feature (not enabled in this workspace) reads a
-/// 17-digit number through two roundings, so about one f64 in ten comes back a unit off; the
-/// readers parse these texts with the standard library, which rounds correctly, so a file
-/// written by any correct writer (this module, Python's `json`) reads back bit for bit.
-/// `document`: frames are the elements of the top-level `"frames"` array; otherwise the
-/// top-level object is the frame (a JSON Lines line). Keys written with escapes are not
-/// recognized; their numbers keep serde's reading.
-fn frame_number_texts(text: &str, document: bool) -> Vec<FrameNumberTexts<'_>> {
-    let bytes = text.as_bytes();
-    let mut frames: Vec<FrameNumberTexts> = Vec::new();
-    let mut stack: Vec<Level> = Vec::new();
-    let mut i = 0;
-    while i < bytes.len() {
-        match bytes[i] {
-            b'{' => stack.push(Level::Object(None)),
-            b'[' => stack.push(Level::Array(0)),
-            b'}' | b']' => {
-                stack.pop();
-            }
-            b',' => match stack.last_mut() {
-                Some(Level::Object(key)) => *key = None,
-                Some(Level::Array(index)) => *index += 1,
-                None => return frames,
-            },
-            b'"' => {
-                let start = i + 1;
-                let mut end = start;
-                while end < bytes.len() && bytes[end] != b'"' {
-                    end += if bytes[end] == b'\\' { 2 } else { 1 };
-                }
-                if let Some(Level::Object(key @ None)) = stack.last_mut() {
-                    *key = text.get(start..end);
-                }
-                i = end;
-            }
-            b'-' | b'0'..=b'9' => {
-                let start = i;
-                while i < bytes.len()
-                    && matches!(bytes[i], b'0'..=b'9' | b'-' | b'+' | b'.' | b'e' | b'E')
-                {
-                    i += 1;
-                }
-                let (frame, rest) = if document {
-                    match stack.as_slice() {
-                        [Level::Object(Some("frames")), Level::Array(f), rest @ ..] => (*f, rest),
-                        _ => continue,
-                    }
-                } else {
-                    (0, stack.as_slice())
-                };
-                let slot = match rest {
-                    [Level::Object(Some(key))] => match *key {
-                        "time_s" => 0,
-                        "beat" => 1,
-                        _ => continue,
-                    },
-                    [Level::Object(Some("joints")), Level::Array(j), Level::Array(axis)]
-                        if *j < JOINT_COUNT && *axis < 2 =>
-                    {
-                        2 + 2 * j + axis
-                    }
-                    _ => continue,
-                };
-                if frames.len() <= frame {
-                    frames.resize(frame + 1, FrameNumberTexts::default());
-                }
-                let texts = &mut frames[frame];
-                let literal = Some(&text[start..i]);
-                match slot {
-                    0 => texts.time_s = literal,
-                    1 => texts.beat = literal,
-                    s => texts.joints[(s - 2) / 2][(s - 2) % 2] = literal,
-                }
-                continue;
-            }
-            _ => {}
-        }
-        i += 1;
-    }
-    frames
 }
 
 #[cfg(test)]
@@ -1482,10 +1404,11 @@ mod tests {
 
     #[test]
     fn numbers_serde_misreads_come_back_exactly() {
-        // serde_json's default parser reads this shortest text of 7/30 one unit high.
-        let seven_thirtieths = 7.0 / 30.0;
+        // serde_json without `float_roundtrip` reads this shortest text of 7/30 one unit high;
+        // the workspace enables the feature, so serde reads it exactly.
+        let seven_thirtieths: f64 = 7.0 / 30.0;
         let serde_reading: f64 = serde_json::from_str("0.23333333333333334").unwrap();
-        assert_ne!(serde_reading, seven_thirtieths);
+        assert_eq!(serde_reading.to_bits(), seven_thirtieths.to_bits());
 
         let dir = tempfile::tempdir().unwrap();
         let mut clip = sample_clip(2000);
@@ -1499,6 +1422,9 @@ mod tests {
             frame.beat = Some(unit * 2e4 - 1e4);
             frame.pose.joints[0] = [unit as f32 * 1e-6, (unit * 4e9) as f32];
         }
+        // The shortest text of this f32, read as f64 and then rounded to f32, is one unit off.
+        clip.frames[1].pose.joints[1] = [7.038_531e-26, -7.038_531e-26];
+        assert_ne!("7.038531e-26".parse::<f64>().unwrap() as f32, 7.038_531e-26);
         for ext in ["json", "jsonl"] {
             let path = dir.path().join(format!("exact.{ext}"));
             write_motion(&path, &clip, None).unwrap();
@@ -1526,28 +1452,6 @@ mod tests {
         let back = read_motion_jsonl(&path).unwrap();
         assert_eq!(back.frames[0].time_s.to_bits(), seven_thirtieths.to_bits());
         assert_eq!(back.frames[0].beat, Some(1.0));
-    }
-
-    #[test]
-    fn number_texts_follow_the_frame_paths() {
-        let text = r#"{"source":{"time_s":5.5,"frames":[{"time_s":9}]},"frames":[
-            {"index":0,"time_s":0.1,"beat":null,"joints":[[1,2e3],[-3.5,4]]},
-            {"index":1,"beat":-2.25,"x":{"time_s":8},"joints":[[5,"a\"]",6]]}]}"#;
-        let texts = frame_number_texts(text, true);
-        assert_eq!(texts.len(), 2);
-        assert_eq!(texts[0].time_s, Some("0.1"));
-        assert_eq!(texts[0].beat, None);
-        assert_eq!(texts[0].joints[0], [Some("1"), Some("2e3")]);
-        assert_eq!(texts[0].joints[1], [Some("-3.5"), Some("4")]);
-        assert_eq!(texts[1].time_s, None);
-        assert_eq!(texts[1].beat, Some("-2.25"));
-        assert_eq!(texts[1].joints[0], [Some("5"), None]);
-        let line = frame_number_texts(
-            r#"{"coords":"pixels","time_s":1e-7,"joints":[[0.5,1]]}"#,
-            false,
-        );
-        assert_eq!(line[0].time_s, Some("1e-7"));
-        assert_eq!(line[0].joints[0], [Some("0.5"), Some("1")]);
     }
 
     #[test]
@@ -1608,6 +1512,15 @@ mod tests {
         let err = message(read_motion_jsonl(&path).unwrap_err());
         assert!(
             err.contains("motion.jsonl") && err.contains("line 1, column 2"),
+            "{err}"
+        );
+        // A coordinate too large for f32 is named.
+        let at = text.find("\"joints\":[[").unwrap() + "\"joints\":[[".len();
+        let comma = text[at..].find(',').unwrap() + at;
+        write_text(&path, &format!("{}1e39{}", &text[..at], &text[comma..]));
+        let err = message(read_motion_jsonl(&path).unwrap_err());
+        assert!(
+            err.contains("line 1 (index 0): joint nose x = 1000000000000000000000000000000000000000 does not fit a 32-bit float"),
             "{err}"
         );
     }
