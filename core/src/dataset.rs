@@ -35,8 +35,8 @@ pub fn recording_from_motion(name: &str, piece: &Piece, clip: &MotionClip) -> Re
         if frame.index >= 0 && (frame.index as usize) < n {
             let i = frame.index as usize;
             poses[i] = frame.pose;
-            for j in 0..JOINT_COUNT {
-                valid[i][j] = frame.valid[j] && frame.pose.joints[j].iter().all(|v| v.is_finite());
+            for ((slot, &ok), xy) in valid[i].iter_mut().zip(&frame.valid).zip(&frame.pose.joints) {
+                *slot = ok && xy.iter().all(|v| v.is_finite());
             }
         }
     }
@@ -122,11 +122,9 @@ pub fn image_plane_from(norms: &[Normalization]) -> ImagePlane {
 pub fn mean_absolute_error(predicted: &[Pose], recording: &Recording) -> f64 {
     let (mut sum, mut count) = (0.0f64, 0usize);
     for ((p, t), valid) in predicted.iter().zip(&recording.poses).zip(&recording.valid) {
-        for j in 0..JOINT_COUNT {
-            if valid[j] {
-                sum += (p.joints[j][0] - t.joints[j][0]).abs() as f64 + (p.joints[j][1] - t.joints[j][1]).abs() as f64;
-                count += 2;
-            }
+        for ((a, b), _) in p.joints.iter().zip(&t.joints).zip(valid).filter(|(_, &ok)| ok) {
+            sum += (a[0] - b[0]).abs() as f64 + (a[1] - b[1]).abs() as f64;
+            count += 2;
         }
     }
     if count == 0 { f64::NAN } else { sum / count as f64 }

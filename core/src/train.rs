@@ -240,10 +240,9 @@ fn build_step(recordings: &[Recording], chunks: &[Option<ChunkRef>], t_len: usiz
             let values = rec.poses[f].to_interleaved();
             batch.target[i * POSE_VALUES..(i + 1) * POSE_VALUES].copy_from_slice(&values);
             let valid = rec.valid[f];
-            for j in 0..JOINT_COUNT {
-                let m = valid[j] as u8 as f32;
-                batch.mask[i * POSE_VALUES + 2 * j] = m;
-                batch.mask[i * POSE_VALUES + 2 * j + 1] = m;
+            let mask = &mut batch.mask[i * POSE_VALUES..(i + 1) * POSE_VALUES];
+            for (xy, &v) in mask.chunks_exact_mut(2).zip(&valid) {
+                xy.fill(v as u8 as f32);
             }
             for (l, &(a, c)) in LIMBS.iter().enumerate() {
                 let m = (valid[a] && valid[c]) as u8 as f32;
