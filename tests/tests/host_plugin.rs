@@ -192,6 +192,12 @@ fn live_mode_reports_latency_and_delays_the_pass_through_by_it() {
     );
     assert_frames_sane(&frames);
     plugin.deactivate(processor);
+    // The worker kept up: its last status message (sent once a second and when it stops)
+    // counts no dropped frame record.
+    let statuses = osc.wait_statuses(|s| s.len() >= 2);
+    let last = statuses.last().expect("status messages arrive");
+    assert_eq!(last.dropped, 0, "frame records dropped");
+    assert_eq!(last.latency_samples as u64, latency);
 
     // Without delay compensation: no latency, immediate pass-through, same skeleton lag.
     let mut plugin = configured_plugin(&osc, "live", |s| {

@@ -16,6 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
+use clack_extensions::gui::{GuiSize, HostGui, HostGuiImpl, PluginGui};
 use clack_extensions::latency::{HostLatency, HostLatencyImpl, PluginLatency};
 use clack_extensions::params::{
     HostParams, HostParamsImplMainThread, HostParamsImplShared, ParamClearFlags, ParamRescanFlags,
@@ -36,10 +37,16 @@ pub const STALL_ENV: &str = "SKELETON_PIANIST_TEST_STALL_FILE";
 /// Longest a test waits for the worker before failing (a deadline, not a measured time).
 pub const DEADLINE: Duration = Duration::from_secs(180);
 
+/// Set to a `.clap` file to test that build (e.g. the release bundle) instead of building one.
+pub const PLUGIN_PATH_ENV: &str = "PIANIST_HOST_TEST_CLAP";
+
 /// Builds the plugin's cdylib once and returns its path.
 pub fn plugin_path() -> &'static Path {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
-    PATH.get_or_init(build_plugin)
+    PATH.get_or_init(|| match std::env::var_os(PLUGIN_PATH_ENV) {
+        Some(path) => PathBuf::from(path),
+        None => build_plugin(),
+    })
 }
 
 fn build_plugin() -> PathBuf {
@@ -94,12 +101,14 @@ pub struct HostShared {
     restart_requested: AtomicBool,
     latency: OnceLock<Option<PluginLatency>>,
     state: OnceLock<Option<PluginState>>,
+    gui: OnceLock<Option<PluginGui>>,
 }
 
 impl<'a> SharedHandler<'a> for HostShared {
     fn initializing(&self, instance: InitializingPluginHandle<'a>) {
         let _ = self.latency.set(instance.get_extension());
         let _ = self.state.set(instance.get_extension());
+        let _ = self.gui.set(instance.get_extension());
     }
     fn request_restart(&self) {
         self.restart_requested.store(true, Ordering::SeqCst);
@@ -112,6 +121,20 @@ impl<'a> SharedHandler<'a> for HostShared {
 
 impl HostParamsImplShared for HostShared {
     fn request_flush(&self) {}
+}
+
+impl HostGuiImpl for HostShared {
+    fn resize_hints_changed(&self) {}
+    fn request_resize(&self, _new_size: GuiSize) -> Result<(), HostError> {
+        Ok(())
+    }
+    fn request_show(&self) -> Result<(), HostError> {
+        Ok(())
+    }
+    fn request_hide(&self) -> Result<(), HostError> {
+        Ok(())
+    }
+    fn closed(&self, _was_destroyed: bool) {}
 }
 
 /// Main-thread host state.
@@ -149,7 +172,8 @@ impl HostHandlers for TestHost {
         builder
             .register::<HostLatency>()
             .register::<HostState>()
-            .register::<HostParams>();
+            .register::<HostParams>()
+            .register::<HostGui>();
     }
 }
 
@@ -249,6 +273,13 @@ impl Plugin {
         let mut state = self.state_json();
         edit(&mut state);
         self.load_state_json(&state);
+    }
+
+    /// The plugin's GUI extension.
+    pub fn gui(&self) -> PluginGui {
+        self.instance
+            .access_shared_handler(|h| *h.gui.get().expect("initialized"))
+            .expect("the plugin has the gui extension")
     }
 
     /// Reported latency in samples.
@@ -651,6 +682,18 @@ impl OscListener {
     /// Status messages received so far.
     pub fn statuses(&self) -> Vec<StatusMessage> {
         self.statuses.lock().unwrap().clone()
+    }
+
+    /// Waits until `done(statuses)` holds or the deadline passes; returns the statuses.
+    pub fn wait_statuses(&self, done: impl Fn(&[StatusMessage]) -> bool) -> Vec<StatusMessage> {
+        let start = Instant::now();
+        loop {
+            let statuses = self.statuses();
+            if done(&statuses) || start.elapsed() > DEADLINE {
+                return statuses;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// Waits until `done(frames)` holds or the deadline passes; returns the frames.
