@@ -22,3 +22,5 @@ pub mod engine;
 pub mod motion;
 pub mod procedural;
 pub mod window;
+#[cfg(feature = "cli")]
+pub mod render;

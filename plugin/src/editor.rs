@@ -300,10 +300,10 @@ fn path_row(
     setting: &std::sync::RwLock<String>,
 ) {
     ui.label(name);
-    let edit = ui.add(
-        egui::TextEdit::singleline(field)
-            .hint_text(hint)
-            .desired_width(230.0),
+    // A fixed size: inside a grid the field would shrink to its column's width.
+    let edit = ui.add_sized(
+        Vec2::new(230.0, 20.0),
+        egui::TextEdit::singleline(field).hint_text(hint),
     );
     let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
     if ui.button("Apply").clicked() || enter {

@@ -41,7 +41,6 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
             "1280x800x24",
             "-nolisten",
             "tcp",
-            "-terminate",
         ])
         .stderr(Stdio::null())
         .spawn()
@@ -182,11 +181,9 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
 
     gui.destroy(&plugin.instance.plugin_handle());
     plugin.deactivate(processor);
-    // SAFETY: the display is still open; nothing uses it afterwards.
-    unsafe {
-        (x.XDestroyWindow)(display, parent);
-        (x.XCloseDisplay)(display);
-    }
+    // NOTE: the test's own X connection is left open: closing it destroys the parent window
+    //       under the editor, and Xlib exits the process when the server goes away.
+    let _ = (display, parent);
     let _ = xvfb.kill();
     let _ = xvfb.wait();
 }

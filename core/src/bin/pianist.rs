@@ -157,6 +157,35 @@ enum Command {
         #[arg(long, short)]
         out: PathBuf,
     },
+    /// Render motion as a video: the skeleton over a background, a rolling piano roll with
+    /// beat lines beneath; GIF, PNG frames, or MP4 with synthesized audio (needs ffmpeg).
+    Render {
+        /// The motion JSON file.
+        motion: PathBuf,
+        /// The MIDI file the motion plays (notes, beats and audio).
+        #[arg(long)]
+        midi: PathBuf,
+        #[command(flatten)]
+        beats: BeatArgs,
+        /// Background image (PNG), e.g. the authors' canvas.png.
+        #[arg(long)]
+        background: Option<PathBuf>,
+        /// A second motion JSON shown side by side (e.g. the reference).
+        #[arg(long)]
+        compare: Option<PathBuf>,
+        /// Frames per second of the video.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// First second to show.
+        #[arg(long, default_value_t = 0.0)]
+        start_s: f64,
+        /// Seconds to show (default: to the end of the motion).
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Output: OUT.gif, OUT.mp4, or a directory for PNG frames.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
 }
 
 /// Recordings to learn from or evaluate on.
@@ -310,6 +339,12 @@ fn run(cli: Cli) -> Result<()> {
             let model = PianistModel::load_spec(&format!("chainer:{}", input.display()))?;
             model.save(&out)?;
             eprintln!("{}: imported ({} parameters); wrote {}", input.display(), model.parameter_count(), out.display());
+            Ok(())
+        }
+        Command::Render { motion, midi, beats, background, compare, fps, start_s, duration_s, out } => {
+            let piece = load_piece(&midi, &beats.options()?)?;
+            let options = pianist_core::render::RenderOptions { fps, start_s, duration_s, background, progress: true, ..Default::default() };
+            eprintln!("{}", pianist_core::render::render_files(&motion, compare.as_deref(), &piece, &options, &out)?);
             Ok(())
         }
     }
