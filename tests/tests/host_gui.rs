@@ -1,9 +1,9 @@
 //! Host test: opens the editor in an X11 window under Xvfb, as a host embeds it, while the
 //! plugin processes notes, and saves a screenshot to `target/host-tests/editor.png`.
 //!
-//! Its own test binary, because it sets `DISPLAY` for the process. Opt-in with
-//! `PIANIST_GUI_TEST=1` (it starts an X server and a GL context); skipped with a message where
-//! Xvfb is not installed or on non-Linux systems. It needs no project data.
+//! Its own test binary, because it sets `DISPLAY` for the process. Skipped with a message where
+//! Xvfb is not installed, on non-Linux systems, or with `PIANIST_GUI_TEST=0`; it needs no
+//! project data.
 
 mod host_support;
 
@@ -18,8 +18,9 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
     use host_support::*;
     use x11_dl::xlib;
 
-    if std::env::var_os("PIANIST_GUI_TEST").is_none() {
-        eprintln!("skipping the editor test: set PIANIST_GUI_TEST=1 to run it (needs Xvfb)");
+    if std::env::var_os("PIANIST_GUI_TEST").and_then(|v| v.to_str().map(|v| v == "0")) == Some(true)
+    {
+        eprintln!("skipping the editor test: PIANIST_GUI_TEST=0");
         return;
     }
     if Command::new("Xvfb")
@@ -33,15 +34,16 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
         return;
     }
     let display_number = 50 + std::process::id() % 400;
-    let mut xvfb = Command::new("Xvfb")
-        .args([
-            format!(":{display_number}").as_str(),
-            "-screen",
-            "0",
-            "1280x800x24",
-            "-nolisten",
-            "tcp",
-        ])
+    // Xvfb runs under a small watchdog that stops it once this process has exited: stopping it
+    // earlier would make Xlib end the process when the editor's thread next touches the display.
+    let watchdog = format!(
+        "Xvfb :{display_number} -screen 0 1280x800x24 -nolisten tcp 2>/dev/null & x=$!; \
+         while kill -0 {} 2>/dev/null; do sleep 0.5; done; kill $x",
+        std::process::id()
+    );
+    Command::new("sh")
+        .args(["-c", &watchdog])
+        .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .expect("cannot start Xvfb");
@@ -184,6 +186,4 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
     // NOTE: the test's own X connection is left open: closing it destroys the parent window
     //       under the editor, and Xlib exits the process when the server goes away.
     let _ = (display, parent);
-    let _ = xvfb.kill();
-    let _ = xvfb.wait();
 }
