@@ -34,31 +34,22 @@ fn stalled_worker_makes_process_drop_and_count() {
     let capacity = 512;
 
     std::fs::remove_file(&stall).unwrap();
-    let frames = osc.wait_for(|f| f.len() >= capacity);
-    assert_eq!(
-        frames.len(),
-        capacity,
-        "the queued records are processed once the worker resumes"
-    );
-    let start = std::time::Instant::now();
-    let status = loop {
-        let s = osc.statuses();
-        if let Some(last) = s.last().copied().filter(|m| m.dropped > 0) {
-            break last;
-        }
-        assert!(
-            start.elapsed() < DEADLINE,
-            "no /pianist/status message reported the drops"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    };
+    // The counts come from the worker's own `/pianist/status` messages: the burst of 512 bundles
+    // the resumed worker sends at once may overflow the loopback socket's receive buffer.
+    let statuses = osc.wait_statuses(|s| s.iter().any(|m| m.dropped > 0));
+    let status = statuses
+        .iter()
+        .find(|m| m.dropped > 0)
+        .copied()
+        .expect("a status reported the drops");
     assert_eq!(
         status.dropped as usize,
         produced - capacity,
         "every record beyond the queue is counted"
     );
     assert_eq!(status.latency_samples, 0);
-    // Processing continues normally afterwards.
+    // Processing continues normally afterwards; when the worker stops it reports every queued
+    // record and the new second processed, and no further drop.
     processor.run(
         48_000,
         512,
@@ -68,7 +59,18 @@ fn stalled_worker_makes_process_drop_and_count() {
         },
         &[],
     );
-    let frames = osc.wait_for(|f| f.len() >= capacity + 30);
-    assert!(frames.len().abs_diff(capacity + 30) <= 1);
     plugin.deactivate(processor);
+    let statuses =
+        osc.wait_statuses(|s| s.last().is_some_and(|m| m.sent as usize >= capacity + 30));
+    let last = statuses.last().copied().expect("status messages arrive");
+    assert_eq!(
+        last.sent as usize,
+        capacity + 30,
+        "bundles sent: the queued records, then one second"
+    );
+    assert_eq!(
+        last.dropped as usize,
+        produced - capacity,
+        "no drop after the stall"
+    );
 }
