@@ -1,0 +1,275 @@
+//! The project's performance benchmark (`pianist bench`): the same measurements, under the same
+//! JSON keys, as `shared/bench/torch_ref.py`, plus burn's numbers for comparison.
+//!
+//! Inputs follow torch_ref: the default network with random weights, piano rolls with 5 % of
+//! the cells set (random frames with 6 or 7 keys down), a 5400-frame (3-minute) piece offline,
+//! 16 chunks of 64 frames for training (burn, as `train::train` runs it). Times are wall clock.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use serde_json::json;
+
+use super::{generate_raw_threads, FastNet, FastStream};
+use crate::frames::FrameInput;
+use crate::metric::MetricClass;
+use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
+use crate::model_file::PianistModel;
+use crate::skeleton::POSE_VALUES;
+use crate::window::{
+    piece_strip, strip_columns, FrameRing, MetricMode, METRIC_LEN, METRIC_ROWS, PITCHES, ROLL_LEN,
+};
+
+/// What [`run_bench`] measures and how long.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchOptions {
+    /// Timed streaming steps of the fast path (after 300 untimed ones).
+    pub stream_steps: usize,
+    /// Frames of the offline piece (torch_ref: 5400).
+    pub offline_frames: usize,
+    /// Offline passes; the median is reported.
+    pub offline_runs: usize,
+    /// Threads of `offline_frames_per_s_all_threads` (0 = every available core).
+    pub threads_all: usize,
+    /// Timed burn streaming steps (0 skips `burn_stream_step_us`).
+    pub burn_stream_steps: usize,
+    /// Frames of burn's offline pass (0 skips `burn_offline_frames_per_s`).
+    pub burn_offline_frames: usize,
+    /// Timed burn training steps of 16 x 64 frames (0 skips `train_frames_per_s`).
+    pub train_steps: usize,
+    /// Seed of the random piece.
+    pub seed: u64,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        BenchOptions {
+            stream_steps: 5000,
+            offline_frames: 5400,
+            offline_runs: 3,
+            threads_all: 0,
+            burn_stream_steps: 30,
+            burn_offline_frames: 256,
+            train_steps: 2,
+            seed: 1,
+        }
+    }
+}
+
+/// Frames with about 5 % of the piano roll set and random beats.
+fn bench_piece(frames: usize, seed: u64) -> Vec<FrameInput> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s
+    };
+    (0..frames)
+        .map(|_| {
+            let mut f = FrameInput::default();
+            while f.keys_down.len() < 6 + (next() % 2) as usize {
+                f.keys_down.insert((next() % 128) as u8);
+            }
+            f.metric = [
+                MetricClass::Downbeat,
+                MetricClass::Beat,
+                MetricClass::NoBeat,
+            ][(next() % 3) as usize];
+            f
+        })
+        .collect()
+}
+
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Runs the benchmark and returns its JSON object: `stream_step_us`,
+/// `stream_anticipation_step_us` (the score agrees with the performance),
+/// `stream_anticipation_diverging_step_us` (it never does), `offline_frames_per_s`, `offline_frames_per_s_all_threads`,
+/// `train_frames_per_s`, `burn_stream_step_us`, `burn_offline_frames_per_s` and the context
+/// (`threads`, `threads_all`, `params`).
+pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
+    let device = default_device();
+    let model = PianistModel::new(ModelConfig::default(), &device);
+    let net =
+        Arc::new(FastNet::from_model(&model).expect("the default model runs on the fast path"));
+    let threads_all = match options.threads_all {
+        0 => std::thread::available_parallelism().map_or(1, usize::from),
+        n => n,
+    };
+    let piece = bench_piece(
+        options
+            .offline_frames
+            .max(options.stream_steps + 300)
+            .max(64),
+        options.seed,
+    );
+    let mut result = json!({
+        "threads": 1,
+        "threads_all": threads_all,
+        "params": model.parameter_count(),
+    });
+
+    // Streaming: one frame per call, carrying the LSTM state, as the live engine.
+    let mut stream = FastStream::new(net.clone());
+    let mut frames = piece.iter().cycle();
+    let mut sink = 0.0f32;
+    for frame in frames.by_ref().take(300) {
+        sink += stream.push(frame, MetricMode::On)[0];
+    }
+    let started = Instant::now();
+    for frame in frames.by_ref().take(options.stream_steps) {
+        sink += stream.push(frame, MetricMode::On)[0];
+    }
+    result["stream_step_us"] =
+        json!(started.elapsed().as_secs_f64() * 1e6 / options.stream_steps.max(1) as f64);
+    // Anticipation: the played frame plus the score's 31 next frames, 2 frames ahead.
+    let steps = options.stream_steps.min(piece.len().saturating_sub(40));
+    let started = Instant::now();
+    for i in 0..steps {
+        stream.push_frame(&piece[i]);
+        sink += stream.step_ahead(&piece[i + 1..i + 32], 2, MetricMode::On)[0];
+    }
+    result["stream_anticipation_step_us"] =
+        json!(started.elapsed().as_secs_f64() * 1e6 / steps.max(1) as f64);
+    // The worst case: a score that never agrees with what is then played.
+    let other = bench_piece(piece.len(), options.seed + 1);
+    let started = Instant::now();
+    for i in 0..steps {
+        stream.push_frame(&piece[i]);
+        sink += stream.step_ahead(&other[i + 1..i + 32], 2, MetricMode::On)[0];
+    }
+    result["stream_anticipation_diverging_step_us"] =
+        json!(started.elapsed().as_secs_f64() * 1e6 / steps.max(1) as f64);
+
+    // Offline: a whole piece, one thread and all threads.
+    let offline = &piece[..options.offline_frames];
+    let _ = generate_raw_threads(
+        &net,
+        &offline[..offline.len().min(300)],
+        0..offline.len().min(300),
+        MetricMode::On,
+        1,
+    );
+    for (key, threads) in [
+        ("offline_frames_per_s", 1),
+        ("offline_frames_per_s_all_threads", threads_all),
+    ] {
+        let rates = (0..options.offline_runs.max(1))
+            .map(|_| {
+                let started = Instant::now();
+                let poses =
+                    generate_raw_threads(&net, offline, 0..offline.len(), MetricMode::On, threads);
+                sink += poses.last().map_or(0.0, |p| p.joints[0][0]);
+                offline.len() as f64 / started.elapsed().as_secs_f64()
+            })
+            .collect();
+        result[key] = json!(median(rates));
+    }
+
+    // burn for comparison: streaming step and batched offline pass.
+    if options.burn_stream_steps > 0 {
+        let mut ring = FrameRing::default();
+        let (mut roll, mut metric) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
+        let mut state = None;
+        let mut elapsed = 0.0;
+        for (i, frame) in piece.iter().take(options.burn_stream_steps + 3).enumerate() {
+            ring.push(frame);
+            ring.window(MetricMode::On, &mut roll, &mut metric);
+            let started = Instant::now();
+            let (out, s) = model.net.step(
+                roll_tensor(roll.clone(), 1, 1, &device),
+                metric_tensor(metric.clone(), 1, &device),
+                state.take(),
+            );
+            state = Some(s);
+            sink += to_vec(out)[0];
+            if i >= 3 {
+                elapsed += started.elapsed().as_secs_f64();
+            }
+        }
+        result["burn_stream_step_us"] = json!(elapsed * 1e6 / options.burn_stream_steps as f64);
+    }
+    if options.burn_offline_frames > 0 {
+        let n = options.burn_offline_frames.min(piece.len());
+        let options = crate::generate::GenerateOptions {
+            smooth: false,
+            ..Default::default()
+        };
+        let started = Instant::now();
+        let poses = crate::generate::run_model(&model, &piece[..n], 0..n, &options);
+        sink += poses.last().map_or(0.0, |p| p.joints[0][0]);
+        result["burn_offline_frames_per_s"] = json!(n as f64 / started.elapsed().as_secs_f64());
+    }
+
+    // Training stays on burn: forward, backward and Adam on 16 chunks of 64 frames.
+    if options.train_steps > 0 {
+        result["train_frames_per_s"] = json!(train_frames_per_s(&piece, options.train_steps));
+    }
+    std::hint::black_box(sink);
+    result
+}
+
+/// burn training throughput as torch_ref measures it and `train::train` trains: 16 strips of
+/// 64 frames through `PianistNet::forward_strips`, L1 loss summed over the 16 values of a frame
+/// and averaged over frames, backward, Adam; one warm-up step, then `steps` timed steps.
+fn train_frames_per_s(piece: &[FrameInput], steps: usize) -> f64 {
+    const BATCH: usize = 16;
+    const CHUNK: usize = 64;
+    let device = default_device().autodiff();
+    let mut net = ModelConfig::default().init(&device).train();
+    let width = strip_columns(CHUNK);
+    let (mut roll, mut metric) = (
+        vec![0.0; BATCH * PITCHES * width],
+        vec![0.0; BATCH * METRIC_ROWS * width],
+    );
+    for (s, (r, m)) in roll
+        .chunks_exact_mut(PITCHES * width)
+        .zip(metric.chunks_exact_mut(METRIC_ROWS * width))
+        .enumerate()
+    {
+        piece_strip(
+            piece,
+            (s * CHUNK) % piece.len().saturating_sub(CHUNK).max(1),
+            CHUNK,
+            MetricMode::On,
+            1,
+            r,
+            m,
+        );
+    }
+    let n = BATCH * CHUNK;
+    let target: Vec<f32> = (0..n * POSE_VALUES)
+        .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
+        .collect();
+    let mut optimizer = AdamConfig::new().init();
+    let mut elapsed = 0.0;
+    for step in 0..=steps {
+        let started = Instant::now();
+        let roll = Tensor::from_data(
+            TensorData::new(roll.clone(), [BATCH, 1, PITCHES, width]),
+            &device,
+        );
+        let metric = Tensor::from_data(
+            TensorData::new(metric.clone(), [BATCH, 1, METRIC_ROWS, width]),
+            &device,
+        );
+        let (y, _) = net.forward_strips(roll, metric, CHUNK, None);
+        let target: Tensor<3> = Tensor::from_data(
+            TensorData::new(target.clone(), [BATCH, CHUNK, POSE_VALUES]),
+            &device,
+        );
+        let loss = (y - target).abs().sum_dim(2).mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optimizer.step(1e-3, net, grads);
+        if step > 0 {
+            elapsed += started.elapsed().as_secs_f64();
+        }
+    }
+    (steps * n) as f64 / elapsed
+}
