@@ -149,6 +149,15 @@ enum Command {
         #[arg(long, default_value = "pianist-demo")]
         out_dir: PathBuf,
     },
+    /// Benchmark inference and training (one JSON object on stdout, torch_ref.py's keys).
+    Bench {
+        /// Timed streaming steps.
+        #[arg(long, default_value_t = 5000)]
+        stream_steps: usize,
+        /// Timed burn training steps of 16 chunks of 64 frames.
+        #[arg(long, default_value_t = 2)]
+        train_steps: usize,
+    },
     /// Convert the authors' Chainer model.npz into a model file.
     ImportChainer {
         /// The authors' model.npz.
@@ -335,6 +344,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => run_train(args),
         Command::Eval(args) => run_eval(args),
         Command::Demo { out_dir } => run_demo(&out_dir),
+        Command::Bench { stream_steps, train_steps } => {
+            let options = pianist_core::fast::bench::BenchOptions { stream_steps, train_steps, ..Default::default() };
+            println!("{}", pianist_core::fast::bench::run_bench(&options));
+            Ok(())
+        }
         Command::ImportChainer { input, out } => {
             let model = PianistModel::load_spec(&format!("chainer:{}", input.display()))?;
             model.save(&out)?;
