@@ -236,7 +236,7 @@ mod tests {
         let (mut roll, mut metric) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
         piece_window(&frames, 0, MetricMode::On, &mut roll, &mut metric);
         // Column 30 is the current frame 0; columns before it are padding.
-        assert_eq!(roll[0 * WINDOW_FRAMES + 30], 1.0);
+        assert_eq!(roll[30], 1.0); // pitch 0, column 30
         assert_eq!(roll[29 * WINDOW_FRAMES + 59], 1.0);
         assert_eq!(metric[WINDOW_FRAMES + 29], 0.0);
         assert_eq!(metric[WINDOW_FRAMES + 30], 1.0);

@@ -69,6 +69,12 @@ fn max_diff(ours: &[Pose], reference: &[f64], skip: impl Fn(usize) -> bool) -> (
     worst
 }
 
+/// A piece read as the authors' code reads it: first instrument, no metric input.
+fn compat_piece(midi: &Path) -> pianist_core::piece::Piece {
+    let options = PieceOptions { selection: TrackSelection::FirstInstrument, no_metric: true, ..Default::default() };
+    load_piece(midi, &options).unwrap()
+}
+
 fn pieces(dir: &Path) -> Vec<(String, PathBuf, PathBuf)> {
     let mut out: Vec<_> = std::fs::read_dir(dir.join("reference"))
         .unwrap()
@@ -88,12 +94,7 @@ fn pieces(dir: &Path) -> Vec<(String, PathBuf, PathBuf)> {
 fn piano_roll_equals_the_authors() {
     let Some(dir) = data_dir() else { return };
     for (name, midi, reference) in pieces(&dir) {
-        let options = PieceOptions {
-            selection: TrackSelection::FirstInstrument,
-            no_metric: true,
-            ..Default::default()
-        };
-        let piece = load_piece(&midi, &options).unwrap();
+        let piece = compat_piece(&midi);
         let (shape, roll) = npy(&reference.join("pianoroll.npy"));
         let n = shape[1] as usize;
         assert_eq!(piece.frames.len(), n, "{name}: frame count");
@@ -137,12 +138,7 @@ fn check_raw_smoothed_pixels(every_row: bool) {
     let model =
         PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
     for (name, midi, reference) in pieces(&dir) {
-        let options = PieceOptions {
-            selection: TrackSelection::FirstInstrument,
-            no_metric: true,
-            ..Default::default()
-        };
-        let piece = load_piece(&midi, &options).unwrap();
+        let piece = compat_piece(&midi);
         let n = piece.frames.len();
         let raw_options = GenerateOptions {
             metric: MetricMode::Off,
@@ -198,8 +194,7 @@ fn per_window_batch_norm_equals_what_the_authors_script_computes() {
     let mut model = PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
     model.net.batch_norm_per_window = true;
     for (name, midi, reference) in pieces(&dir) {
-        let options = PieceOptions { selection: TrackSelection::FirstInstrument, no_metric: true, ..Default::default() };
-        let piece = load_piece(&midi, &options).unwrap();
+        let piece = compat_piece(&midi);
         let raw = generate(&model, &piece.frames, &GenerateOptions { metric: MetricMode::Off, smooth: false, compat_2019: true, ..Default::default() });
         let (_, expected) = npy(&reference.join("raw_train.npy"));
         // Silent windows normalize rounding noise (variance ~0): skip them, and the frames after
