@@ -31,6 +31,9 @@ const IDLE_SLEEP: Duration = Duration::from_millis(2);
 const SETTINGS_POLL: Duration = Duration::from_millis(50);
 /// Records kept for looking up the frame a delayed pose belongs to and for the editor's roll.
 const HISTORY: usize = 128;
+/// How long stopping may spend on records still queued, so the last frames of a take reach the
+/// outputs and the recording without holding the host's deactivate for long.
+const DRAIN_ON_STOP: Duration = Duration::from_millis(500);
 /// Frames between two OSC status messages.
 const STATUS_EVERY_FRAMES: u64 = 30;
 /// Time constant of the running mean pose that motion scale works around, in frames.
@@ -207,8 +210,18 @@ impl Worker {
         }
     }
 
-    /// Flushes outputs before the thread ends.
+    /// Handles the records still queued (within `DRAIN_ON_STOP`) and flushes outputs before the
+    /// thread ends.
     fn finish(&mut self) {
+        let started = Instant::now();
+        if !stalled() {
+            while started.elapsed() < DRAIN_ON_STOP {
+                let Some(record) = self.receiver.recv() else {
+                    break;
+                };
+                self.handle(&record);
+            }
+        }
         if let Some(stream) = self.jsonl.as_mut() {
             let _ = stream.writer.flush();
         }

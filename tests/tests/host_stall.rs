@@ -36,12 +36,17 @@ fn stalled_worker_makes_process_drop_and_count() {
     std::fs::remove_file(&stall).unwrap();
     // The counts come from the worker's own `/pianist/status` messages: the burst of 512 bundles
     // the resumed worker sends at once may overflow the loopback socket's receive buffer.
+    // The first status reports the drops as soon as the worker resumes, with the queue still
+    // full; then wait until its bundles stop arriving (the worker has drained the queue), or
+    // the next second's records would meet a full queue and be dropped too. The statuses in
+    // between may be lost with the burst, so the drain is seen from the frames' arrival.
     let statuses = osc.wait_statuses(|s| s.iter().any(|m| m.dropped > 0));
     let status = statuses
         .iter()
         .find(|m| m.dropped > 0)
         .copied()
         .expect("a status reported the drops");
+    osc.wait_quiet();
     assert_eq!(
         status.dropped as usize,
         produced - capacity,
