@@ -25,7 +25,10 @@ struct Arrays {
 impl Arrays {
     fn read(path: &Path) -> Result<Self, ModelError> {
         let origin = path.display().to_string();
-        let format = |reason: String| ModelError::Format { origin: origin.clone(), reason };
+        let format = |reason: String| ModelError::Format {
+            origin: origin.clone(),
+            reason,
+        };
         let file = std::fs::File::open(path).map_err(|source| ModelError::Io {
             path: path.to_owned(),
             source,
@@ -35,7 +38,10 @@ impl Arrays {
         let names: Vec<String> = npz.array_names().map(str::to_owned).collect();
         let mut arrays = HashMap::new();
         for name in names {
-            let Some(npy) = npz.by_name(&name).map_err(|e| format(format!("array '{name}': {e}")))? else {
+            let Some(npy) = npz
+                .by_name(&name)
+                .map_err(|e| format(format!("array '{name}': {e}")))?
+            else {
                 continue;
             };
             let shape = npy.shape().to_vec();
@@ -77,7 +83,14 @@ fn transposed(values: &[f32], out: usize, inp: usize) -> Vec<f32> {
     t
 }
 
-fn set_linear(linear: &mut Linear, a: &Arrays, name: &str, out: usize, inp: usize, device: &Device) -> Result<(), ModelError> {
+fn set_linear(
+    linear: &mut Linear,
+    a: &Arrays,
+    name: &str,
+    out: usize,
+    inp: usize,
+    device: &Device,
+) -> Result<(), ModelError> {
     let w = a.get(&format!("{name}/W"), &[out as u64, inp as u64])?;
     let b = a.get(&format!("{name}/b"), &[out as u64])?;
     linear.weight = Param::from_tensor(tensor(&transposed(w, out, inp), [inp, out], device));
@@ -85,17 +98,46 @@ fn set_linear(linear: &mut Linear, a: &Arrays, name: &str, out: usize, inp: usiz
     Ok(())
 }
 
-fn set_batch_norm(bn: &mut BatchNorm, a: &Arrays, name: &str, channels: usize, device: &Device) -> Result<(), ModelError> {
+fn set_batch_norm(
+    bn: &mut BatchNorm,
+    a: &Arrays,
+    name: &str,
+    channels: usize,
+    device: &Device,
+) -> Result<(), ModelError> {
     let c = [channels as u64];
-    bn.gamma = Param::from_tensor(tensor(a.get(&format!("{name}/gamma"), &c)?, [channels], device));
-    bn.beta = Param::from_tensor(tensor(a.get(&format!("{name}/beta"), &c)?, [channels], device));
-    bn.running_mean = RunningState::new(tensor(a.get(&format!("{name}/avg_mean"), &c)?, [channels], device));
-    bn.running_var = RunningState::new(tensor(a.get(&format!("{name}/avg_var"), &c)?, [channels], device));
+    bn.gamma = Param::from_tensor(tensor(
+        a.get(&format!("{name}/gamma"), &c)?,
+        [channels],
+        device,
+    ));
+    bn.beta = Param::from_tensor(tensor(
+        a.get(&format!("{name}/beta"), &c)?,
+        [channels],
+        device,
+    ));
+    bn.running_mean = RunningState::new(tensor(
+        a.get(&format!("{name}/avg_mean"), &c)?,
+        [channels],
+        device,
+    ));
+    bn.running_var = RunningState::new(tensor(
+        a.get(&format!("{name}/avg_var"), &c)?,
+        [channels],
+        device,
+    ));
     bn.epsilon = 2e-5;
     Ok(())
 }
 
-fn set_lstm(lstm: &mut Lstm, a: &Arrays, name: &str, inp: usize, hidden: usize, device: &Device) -> Result<(), ModelError> {
+fn set_lstm(
+    lstm: &mut Lstm,
+    a: &Arrays,
+    name: &str,
+    inp: usize,
+    hidden: usize,
+    device: &Device,
+) -> Result<(), ModelError> {
     let four = 4 * hidden as u64;
     let up_w = a.get(&format!("{name}/upward/W"), &[four, inp as u64])?;
     let up_b = a.get(&format!("{name}/upward/b"), &[four])?;
@@ -112,10 +154,14 @@ fn set_lstm(lstm: &mut Lstm, a: &Arrays, name: &str, inp: usize, hidden: usize, 
     };
     let bias = |g: usize| (0..hidden).map(|j| up_b[4 * j + g]).collect::<Vec<f32>>();
     let set = |controller: &mut burn::nn::GateController, g: usize| {
-        controller.input_transform.weight = Param::from_tensor(tensor(&gate(g, up_w, inp), [inp, hidden], device));
-        controller.input_transform.bias = Some(Param::from_tensor(tensor(&bias(g), [hidden], device)));
-        controller.hidden_transform.weight = Param::from_tensor(tensor(&gate(g, lat_w, hidden), [hidden, hidden], device));
-        controller.hidden_transform.bias = Some(Param::from_tensor(Tensor::zeros([hidden], device)));
+        controller.input_transform.weight =
+            Param::from_tensor(tensor(&gate(g, up_w, inp), [inp, hidden], device));
+        controller.input_transform.bias =
+            Some(Param::from_tensor(tensor(&bias(g), [hidden], device)));
+        controller.hidden_transform.weight =
+            Param::from_tensor(tensor(&gate(g, lat_w, hidden), [hidden, hidden], device));
+        controller.hidden_transform.bias =
+            Some(Param::from_tensor(Tensor::zeros([hidden], device)));
     };
     set(&mut lstm.cell_gate, 0);
     set(&mut lstm.input_gate, 1);
@@ -135,14 +181,21 @@ fn set_lstm(lstm: &mut Lstm, a: &Arrays, name: &str, inp: usize, hidden: usize, 
 /// The authors' image plane from `scale_factor.txt` (`mean_x mean_y std`) beside the model,
 /// or their published values when the file is absent.
 fn image_plane_near(path: &Path) -> Result<ImagePlane, ModelError> {
-    let Some(scale_path) = path.parent().map(|d| d.join("scale_factor.txt")).filter(|p| p.exists()) else {
+    let Some(scale_path) = path
+        .parent()
+        .map(|d| d.join("scale_factor.txt"))
+        .filter(|p| p.exists())
+    else {
         return Ok(ImagePlane::default());
     };
     let text = std::fs::read_to_string(&scale_path).map_err(|source| ModelError::Io {
         path: scale_path.clone(),
         source,
     })?;
-    let values: Vec<f32> = text.split_whitespace().filter_map(|v| v.parse().ok()).collect();
+    let values: Vec<f32> = text
+        .split_whitespace()
+        .filter_map(|v| v.parse().ok())
+        .collect();
     match values[..] {
         [center_x_px, center_y_px, scale_px] => Ok(ImagePlane {
             center_x_px,
@@ -169,17 +222,32 @@ pub fn load_chainer_npz(path: &Path) -> Result<PianistModel, ModelError> {
     let mut net = config.init(&device);
     let conv1 = arrays.get("conv_1/W", &[10, 1, 5, 5])?;
     net.conv1.weight = Param::from_tensor(tensor(conv1, [10, 1, 5, 5], &device));
-    net.conv1.bias = Some(Param::from_tensor(tensor(arrays.get("conv_1/b", &[10])?, [10], &device)));
+    net.conv1.bias = Some(Param::from_tensor(tensor(
+        arrays.get("conv_1/b", &[10])?,
+        [10],
+        &device,
+    )));
     let conv2 = arrays.get("conv_2/W", &[20, 10, 5, 5])?;
     net.conv2.weight = Param::from_tensor(tensor(conv2, [20, 10, 5, 5], &device));
-    net.conv2.bias = Some(Param::from_tensor(tensor(arrays.get("conv_2/b", &[20])?, [20], &device)));
+    net.conv2.bias = Some(Param::from_tensor(tensor(
+        arrays.get("conv_2/b", &[20])?,
+        [20],
+        &device,
+    )));
     if let Some(bn) = net.bn1.as_mut() {
         set_batch_norm(bn, &arrays, "bn_1", 10, &device)?;
     }
     if let Some(bn) = net.bn2.as_mut() {
         set_batch_norm(bn, &arrays, "bn_2", 20, &device)?;
     }
-    set_linear(&mut net.roll_fc, &arrays, "linear_1", 50, config.roll_flat_len(), &device)?;
+    set_linear(
+        &mut net.roll_fc,
+        &arrays,
+        "linear_1",
+        50,
+        config.roll_flat_len(),
+        &device,
+    )?;
     set_lstm(&mut net.lstm1, &arrays, "lstm_1", 50, 128, &device)?;
     set_lstm(&mut net.lstm2, &arrays, "lstm_2", 128, 50, &device)?;
     set_linear(&mut net.out, &arrays, "fc_out", 16, 50, &device)?;
@@ -189,7 +257,10 @@ pub fn load_chainer_npz(path: &Path) -> Result<PianistModel, ModelError> {
             format_version: MODEL_FORMAT_VERSION,
             config,
             image_plane: image_plane_near(path)?,
-            description: format!("imported from the authors' Chainer model {}", path.display()),
+            description: format!(
+                "imported from the authors' Chainer model {}",
+                path.display()
+            ),
             batch_norm_per_window: false,
         },
     })
@@ -202,7 +273,10 @@ mod tests {
     #[test]
     fn transpose_is_out_in_to_in_out() {
         // [[1, 2, 3], [4, 5, 6]] as [out=2, in=3] -> [in=3, out=2].
-        assert_eq!(transposed(&[1., 2., 3., 4., 5., 6.], 2, 3), [1., 4., 2., 5., 3., 6.]);
+        assert_eq!(
+            transposed(&[1., 2., 3., 4., 5., 6.], 2, 3),
+            [1., 4., 2., 5., 3., 6.]
+        );
     }
 
     #[test]

@@ -143,8 +143,24 @@ mod tests {
 
     #[test]
     fn frames_mark_keys_onsets_and_beats() {
-        let notes = [Note { onset_s: 0.1, offset_s: 0.2, pitch: 60, velocity: 70, channel: 0, track: 0 }];
-        let beats = [Beat { time_s: 0.0, kind: BeatKind::Downbeat }, Beat { time_s: 0.5, kind: BeatKind::Beat }];
+        let notes = [Note {
+            onset_s: 0.1,
+            offset_s: 0.2,
+            pitch: 60,
+            velocity: 70,
+            channel: 0,
+            track: 0,
+        }];
+        let beats = [
+            Beat {
+                time_s: 0.0,
+                kind: BeatKind::Downbeat,
+            },
+            Beat {
+                time_s: 0.5,
+                kind: BeatKind::Beat,
+            },
+        ];
         let frames = frames_from_notes(&notes, &beats, 20);
         assert_eq!(frames.len(), 20);
         assert!((3..6).all(|f| frames[f].keys_down.contains(60)));

@@ -77,7 +77,10 @@ impl std::str::FromStr for Meter {
         if numerator == 0 || !denominator.is_power_of_two() || denominator > 64 {
             return Err(bad());
         }
-        Ok(Meter { numerator, denominator })
+        Ok(Meter {
+            numerator,
+            denominator,
+        })
     }
 }
 
@@ -138,7 +141,10 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
         }
         let fields: Vec<&str> = line.split('\t').collect();
         if fields.len() < 3 {
-            return Err((line_no, format!("expected 'time<TAB>time<TAB>label', found '{line}'")));
+            return Err((
+                line_no,
+                format!("expected 'time<TAB>time<TAB>label', found '{line}'"),
+            ));
         }
         let time_s: f64 = fields[0]
             .trim()
@@ -150,13 +156,21 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
         let kind = match label {
             "db" => BeatKind::Downbeat,
             "b" | "bR" => BeatKind::Beat,
-            other => return Err((line_no, format!("unknown beat label '{other}' (b, db or bR)"))),
+            other => {
+                return Err((
+                    line_no,
+                    format!("unknown beat label '{other}' (b, db or bR)"),
+                ))
+            }
         };
         if let Some(prev) = beats.last() {
             if time_s < prev.time_s {
                 return Err((
                     line_no,
-                    format!("time {time_s} s goes backwards (previous beat at {} s)", prev.time_s),
+                    format!(
+                        "time {time_s} s goes backwards (previous beat at {} s)",
+                        prev.time_s
+                    ),
                 ));
             }
         }
@@ -173,15 +187,27 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
 /// SMPTE files, which have no musical time.
 pub fn beats_from_tempo_map(performance: &Performance) -> Option<Vec<Beat>> {
     let tpq = performance.tempo_map.ticks_per_quarter? as u64;
-    let end_tick = tick_at_seconds(performance, performance.end_s.max(last_offset_s(performance)));
+    let end_tick = tick_at_seconds(
+        performance,
+        performance.end_s.max(last_offset_s(performance)),
+    );
     let mut segments: Vec<(u64, Meter)> = performance
         .time_signatures
         .iter()
         .map(|t| {
-            (t.tick, Meter { numerator: t.numerator, denominator: t.denominator })
+            (
+                t.tick,
+                Meter {
+                    numerator: t.numerator,
+                    denominator: t.denominator,
+                },
+            )
         })
         .collect();
-    let default_meter = Meter { numerator: 4, denominator: 4 };
+    let default_meter = Meter {
+        numerator: 4,
+        denominator: 4,
+    };
     let mut beats = Vec::new();
     if let Some(&(first_tick, meter)) = segments.first() {
         // Pick-up beats before the first signature, counted back from its first bar.
@@ -193,7 +219,10 @@ pub fn beats_from_tempo_map(performance: &Performance) -> Option<Vec<Beat>> {
             tick -= beat_ticks as i64;
         }
         for tick in pickups.into_iter().rev() {
-            beats.push(Beat { time_s: performance.tempo_map.seconds_at(tick), kind: BeatKind::Beat });
+            beats.push(Beat {
+                time_s: performance.tempo_map.seconds_at(tick),
+                kind: BeatKind::Beat,
+            });
         }
     } else {
         segments.push((0, default_meter));
@@ -205,8 +234,15 @@ pub fn beats_from_tempo_map(performance: &Performance) -> Option<Vec<Beat>> {
         let mut k = 0u64;
         while start + k * step < stop {
             let tick = start + k * step;
-            let kind = if k % per_bar as u64 == 0 { BeatKind::Downbeat } else { BeatKind::Beat };
-            beats.push(Beat { time_s: performance.tempo_map.seconds_at(tick), kind });
+            let kind = if k % per_bar as u64 == 0 {
+                BeatKind::Downbeat
+            } else {
+                BeatKind::Beat
+            };
+            beats.push(Beat {
+                time_s: performance.tempo_map.seconds_at(tick),
+                kind,
+            });
             k += 1;
         }
     }
@@ -219,7 +255,11 @@ fn beat_ticks(tpq: u64, meter: Meter) -> u64 {
 }
 
 fn last_offset_s(performance: &Performance) -> f64 {
-    performance.notes.iter().map(|n| n.offset_s).fold(0.0, f64::max)
+    performance
+        .notes
+        .iter()
+        .map(|n| n.offset_s)
+        .fold(0.0, f64::max)
 }
 
 fn tick_at_seconds(performance: &Performance, time_s: f64) -> u64 {
@@ -252,7 +292,11 @@ pub fn beats_constant(bpm: f64, meter: Meter, start_s: f64, end_s: f64) -> Vec<B
         .take_while(|&(_, t)| t <= end_s)
         .map(|(k, time_s)| Beat {
             time_s,
-            kind: if k % per_bar as usize == 0 { BeatKind::Downbeat } else { BeatKind::Beat },
+            kind: if k % per_bar as usize == 0 {
+                BeatKind::Downbeat
+            } else {
+                BeatKind::Beat
+            },
         })
         .collect()
 }
@@ -281,7 +325,9 @@ pub fn beat_position_at(beats: &[Beat], time_s: f64) -> Option<f64> {
     if beats.len() < 2 {
         return None;
     }
-    let i = beats.partition_point(|b| b.time_s <= time_s).clamp(1, beats.len() - 1);
+    let i = beats
+        .partition_point(|b| b.time_s <= time_s)
+        .clamp(1, beats.len() - 1);
     let (a, b) = (beats[i - 1].time_s, beats[i].time_s);
     let period = (b - a).max(1e-6);
     Some((i - 1) as f64 + (time_s - a) / period)
@@ -304,7 +350,12 @@ mod tests {
 
     #[test]
     fn asap_annotations_reject_garbage_and_backwards_times() {
-        assert_eq!(parse_asap_annotations("1.0\t1.0\tb\nhello\n").unwrap_err().0, 2);
+        assert_eq!(
+            parse_asap_annotations("1.0\t1.0\tb\nhello\n")
+                .unwrap_err()
+                .0,
+            2
+        );
         assert_eq!(parse_asap_annotations("x\tx\tb\n").unwrap_err().0, 1);
         assert_eq!(parse_asap_annotations("1.0\t1.0\tq\n").unwrap_err().0, 1);
         let err = parse_asap_annotations("2.0\t2.0\tb\n1.0\t1.0\tb\n").unwrap_err();
@@ -316,7 +367,10 @@ mod tests {
     #[test]
     fn compound_meters_group_three_units() {
         let m = |s: &str| s.parse::<Meter>().unwrap().grouping().0;
-        assert_eq!((m("4/4"), m("3/4"), m("6/8"), m("9/8"), m("12/8"), m("2/2")), (4, 3, 2, 3, 4, 2));
+        assert_eq!(
+            (m("4/4"), m("3/4"), m("6/8"), m("9/8"), m("12/8"), m("2/2")),
+            (4, 3, 2, 3, 4, 2)
+        );
         assert!("5/0".parse::<Meter>().is_err() && "x".parse::<Meter>().is_err());
     }
 
@@ -333,18 +387,35 @@ mod tests {
         assert_eq!(classes[45], MetricClass::Downbeat);
         // 6/8 at 180 eighths per minute: a felt beat every 1 s, 2 per bar.
         let beats = beats_constant(180.0, "6/8".parse().unwrap(), 0.0, 3.0);
-        assert_eq!(beats.iter().map(|b| b.time_s).collect::<Vec<_>>(), [0.0, 1.0, 2.0, 3.0]);
+        assert_eq!(
+            beats.iter().map(|b| b.time_s).collect::<Vec<_>>(),
+            [0.0, 1.0, 2.0, 3.0]
+        );
     }
 
     #[test]
     fn tempo_map_beats_with_time_signature_and_pickup() {
         // 480 tpq, 120 bpm. A 3/4 signature at tick 480 (one pick-up quarter), notes to 2.5 s.
         let mut t = vec![0x83, 0x60, 0xFF, 0x58, 0x04, 3, 2, 24, 8];
-        t.extend([0x00, 0x90, 60, 100, 0xA5, 0x40, 0x80, 60, 0, 0x00, 0xFF, 0x2F, 0x00]);
+        t.extend([
+            0x00, 0x90, 60, 100, 0xA5, 0x40, 0x80, 60, 0, 0x00, 0xFF, 0x2F, 0x00,
+        ]);
         let p = parse_midi(&smf_bytes(1, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
         let beats = beats_from_tempo_map(&p).unwrap();
-        assert_eq!(beats[0], Beat { time_s: 0.0, kind: BeatKind::Beat });
-        assert_eq!(beats[1], Beat { time_s: 0.5, kind: BeatKind::Downbeat });
+        assert_eq!(
+            beats[0],
+            Beat {
+                time_s: 0.0,
+                kind: BeatKind::Beat
+            }
+        );
+        assert_eq!(
+            beats[1],
+            Beat {
+                time_s: 0.5,
+                kind: BeatKind::Downbeat
+            }
+        );
         assert_eq!(beats[4].kind, BeatKind::Downbeat);
         assert!((beats[4].time_s - 2.0).abs() < 1e-12);
     }

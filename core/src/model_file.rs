@@ -139,7 +139,11 @@ impl PianistModel {
             .metadata()
             .as_ref()
             .and_then(|m| m.get(HEADER_KEY))
-            .ok_or_else(|| format(format!("no '{HEADER_KEY}' header in the SafeTensors metadata")))?;
+            .ok_or_else(|| {
+                format(format!(
+                    "no '{HEADER_KEY}' header in the SafeTensors metadata"
+                ))
+            })?;
         let header: ModelHeader =
             serde_json::from_str(header_json).map_err(|e| format(format!("bad header: {e}")))?;
         if header.format_version != MODEL_FORMAT_VERSION {
@@ -216,7 +220,12 @@ mod tests {
         }
         let channels = model.header.config.roll_channels;
         let roll = roll_tensor(roll.repeat(channels), 3, channels, &device);
-        let (out, _) = model.net.forward_sequence(roll, metric_tensor(vec![0.0; 3 * METRIC_LEN], 3, &device), 1, None);
+        let (out, _) = model.net.forward_sequence(
+            roll,
+            metric_tensor(vec![0.0; 3 * METRIC_LEN], 3, &device),
+            1,
+            None,
+        );
         let out = to_vec(out);
         assert_eq!(out.len(), 48);
         assert!(out.iter().all(|v| v.is_finite()));

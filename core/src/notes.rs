@@ -125,7 +125,10 @@ impl TempoMap {
         if self.ticks_per_quarter.is_none() {
             return tick as f64 * self.smpte_s_per_tick;
         }
-        let i = self.segments.partition_point(|s| s.0 <= tick).saturating_sub(1);
+        let i = self
+            .segments
+            .partition_point(|s| s.0 <= tick)
+            .saturating_sub(1);
         let (t0, s0, scale) = self.segments[i];
         s0 + scale * (tick - t0) as f64
     }
@@ -133,7 +136,10 @@ impl TempoMap {
     /// Quarter notes per minute at a tick position (`None` for SMPTE files).
     pub fn bpm_at(&self, tick: u64) -> Option<f64> {
         let tpq = self.ticks_per_quarter? as f64;
-        let i = self.segments.partition_point(|s| s.0 <= tick).saturating_sub(1);
+        let i = self
+            .segments
+            .partition_point(|s| s.0 <= tick)
+            .saturating_sub(1);
         Some(60.0 / (self.segments[i].2 * tpq))
     }
 }
@@ -169,7 +175,12 @@ pub struct Performance {
 impl Performance {
     /// Length in frames: up to the end of the last note (as the authors' code counts).
     pub fn frame_count(&self) -> usize {
-        self.notes.iter().map(|n| n.frames().end).max().unwrap_or(0).max(0) as usize
+        self.notes
+            .iter()
+            .map(|n| n.frames().end)
+            .max()
+            .unwrap_or(0)
+            .max(0) as usize
     }
 }
 
@@ -314,7 +325,9 @@ pub fn parse_midi(bytes: &[u8], selection: TrackSelection) -> Result<Performance
     events.sort_by_key(|e| e.tick);
 
     let tempo_map = match smf.header.timing {
-        Timing::Metrical(tpq) if tpq.as_int() > 0 => TempoMap::metrical(tpq.as_int(), tempo_changes),
+        Timing::Metrical(tpq) if tpq.as_int() > 0 => {
+            TempoMap::metrical(tpq.as_int(), tempo_changes)
+        }
         Timing::Metrical(_) => return Err(invalid("time division of 0 ticks per quarter".into())),
         Timing::Timecode(fps, subframes) => {
             if subframes == 0 {
@@ -355,7 +368,12 @@ pub fn parse_midi(bytes: &[u8], selection: TrackSelection) -> Result<Performance
 fn check_chunks_complete(bytes: &[u8]) -> Result<(), String> {
     let mut pos = 0usize;
     while pos + 8 <= bytes.len() {
-        let len = u32::from_be_bytes([bytes[pos + 4], bytes[pos + 5], bytes[pos + 6], bytes[pos + 7]]);
+        let len = u32::from_be_bytes([
+            bytes[pos + 4],
+            bytes[pos + 5],
+            bytes[pos + 6],
+            bytes[pos + 7],
+        ]);
         let end = pos + 8 + len as usize;
         if end > bytes.len() {
             let id = String::from_utf8_lossy(&bytes[pos..pos + 4]).into_owned();
@@ -385,7 +403,10 @@ fn instrument_filter(events: &[TimedEvent], selection: TrackSelection) -> Option
             program = [[0u8; 16]; 1];
         }
         match e.kind {
-            EventKind::Program { channel, program: p } => program[0][channel as usize] = p,
+            EventKind::Program {
+                channel,
+                program: p,
+            } => program[0][channel as usize] = p,
             EventKind::NoteOn { channel, .. } => {
                 return Some((e.track, channel, program[0][channel as usize]));
             }
@@ -403,31 +424,49 @@ fn pair_notes(
 ) -> (Vec<Note>, Vec<PedalChange>, u64) {
     // Open notes per (track, channel, key): (start tick, velocity).
     let mut open: std::collections::HashMap<(u16, u8, u8), Vec<(u64, u8)>> = Default::default();
-    let mut program = vec![[0u8; 16]; events.iter().map(|e| e.track as usize + 1).max().unwrap_or(0)];
+    let mut program = vec![
+        [0u8; 16];
+        events
+            .iter()
+            .map(|e| e.track as usize + 1)
+            .max()
+            .unwrap_or(0)
+    ];
     let mut notes = Vec::new();
     let mut sustain = Vec::new();
     let mut end_tick = 0u64;
-    let close = |notes: &mut Vec<Note>, track: u16, channel: u8, key: u8, start: u64, vel: u8, end: u64| {
-        notes.push(Note {
-            onset_s: tempo_map.seconds_at(start),
-            offset_s: tempo_map.seconds_at(end),
-            pitch: key,
-            velocity: vel,
-            channel,
-            track,
-        });
-    };
-    let kept = |track: u16, channel: u8, program: u8| {
-        keep.is_none_or(|k| k == (track, channel, program))
-    };
+    let close =
+        |notes: &mut Vec<Note>, track: u16, channel: u8, key: u8, start: u64, vel: u8, end: u64| {
+            notes.push(Note {
+                onset_s: tempo_map.seconds_at(start),
+                offset_s: tempo_map.seconds_at(end),
+                pitch: key,
+                velocity: vel,
+                channel,
+                track,
+            });
+        };
+    let kept =
+        |track: u16, channel: u8, program: u8| keep.is_none_or(|k| k == (track, channel, program));
     for e in events {
         end_tick = end_tick.max(e.tick);
         match e.kind {
-            EventKind::Program { channel, program: p } => {
+            EventKind::Program {
+                channel,
+                program: p,
+            } => {
                 program[e.track as usize][channel as usize] = p;
             }
-            EventKind::NoteOn { channel, key, velocity } => {
-                if !kept(e.track, channel, program[e.track as usize][channel as usize]) {
+            EventKind::NoteOn {
+                channel,
+                key,
+                velocity,
+            } => {
+                if !kept(
+                    e.track,
+                    channel,
+                    program[e.track as usize][channel as usize],
+                ) {
                     continue;
                 }
                 let stack = open.entry((e.track, channel, key)).or_default();
@@ -467,7 +506,15 @@ fn pair_notes(
     // Notes never released end with the file rather than being lost.
     for ((track, channel, key), stack) in open {
         for (start, vel) in stack {
-            close(&mut notes, track, channel, key, start, vel, end_tick.max(start));
+            close(
+                &mut notes,
+                track,
+                channel,
+                key,
+                start,
+                vel,
+                end_tick.max(start),
+            );
         }
     }
     notes.sort_by(|a, b| {
@@ -503,12 +550,20 @@ pub(crate) mod tests {
     #[test]
     fn running_status_and_velocity_zero_note_off() {
         // 480 tpq, 120 bpm default: 1 quarter = 0.5 s. Running status after the first note-on.
-        let mut t = vec![0x00, 0x90, 60, 100, 0x83, 0x60, 60, 0, 0x00, 64, 90, 0x83, 0x60, 64, 0];
+        let mut t = vec![
+            0x00, 0x90, 60, 100, 0x83, 0x60, 60, 0, 0x00, 64, 90, 0x83, 0x60, 64, 0,
+        ];
         t.extend(END);
         let p = parse_midi(&smf_bytes(0, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
         assert_eq!(p.notes.len(), 2);
-        assert_eq!((p.notes[0].pitch, p.notes[0].onset_s, p.notes[0].offset_s), (60, 0.0, 0.5));
-        assert_eq!((p.notes[1].pitch, p.notes[1].onset_s, p.notes[1].offset_s), (64, 0.5, 1.0));
+        assert_eq!(
+            (p.notes[0].pitch, p.notes[0].onset_s, p.notes[0].offset_s),
+            (60, 0.0, 0.5)
+        );
+        assert_eq!(
+            (p.notes[1].pitch, p.notes[1].onset_s, p.notes[1].offset_s),
+            (64, 0.5, 1.0)
+        );
         assert_eq!(p.notes[1].velocity, 90);
     }
 
@@ -529,12 +584,17 @@ pub(crate) mod tests {
 
     #[test]
     fn restruck_key_ends_the_earlier_note() {
-        let mut t = vec![0x00, 0x90, 60, 100, 0x81, 0x70, 0x90, 60, 50, 0x81, 0x70, 0x80, 60, 0];
+        let mut t = vec![
+            0x00, 0x90, 60, 100, 0x81, 0x70, 0x90, 60, 50, 0x81, 0x70, 0x80, 60, 0,
+        ];
         t.extend(END);
         let p = parse_midi(&smf_bytes(0, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
         assert_eq!(p.notes.len(), 2);
         assert_eq!((p.notes[0].onset_s, p.notes[0].offset_s), (0.0, 0.25));
-        assert_eq!((p.notes[1].onset_s, p.notes[1].offset_s, p.notes[1].velocity), (0.25, 0.5, 50));
+        assert_eq!(
+            (p.notes[1].onset_s, p.notes[1].offset_s, p.notes[1].velocity),
+            (0.25, 0.5, 50)
+        );
     }
 
     #[test]
@@ -548,7 +608,9 @@ pub(crate) mod tests {
 
     #[test]
     fn sustain_pedal_and_first_instrument() {
-        let mut t1 = vec![0x00, 0xB0, 64, 127, 0x00, 0x90, 60, 100, 0x83, 0x60, 0x80, 60, 0, 0x00, 0xB0, 64, 0];
+        let mut t1 = vec![
+            0x00, 0xB0, 64, 127, 0x00, 0x90, 60, 100, 0x83, 0x60, 0x80, 60, 0, 0x00, 0xB0, 64, 0,
+        ];
         t1.extend(END);
         let mut t2 = vec![0x00, 0x91, 72, 100, 0x83, 0x60, 0x81, 72, 0];
         t2.extend(END);
@@ -564,31 +626,53 @@ pub(crate) mod tests {
 
     #[test]
     fn note_frames_cover_onset_even_when_short() {
-        let n = Note { onset_s: 1.0, offset_s: 1.01, pitch: 60, velocity: 1, channel: 0, track: 0 };
+        let n = Note {
+            onset_s: 1.0,
+            offset_s: 1.01,
+            pitch: 60,
+            velocity: 1,
+            channel: 0,
+            track: 0,
+        };
         assert_eq!(n.frames(), 30..31);
-        let n = Note { onset_s: 0.1, offset_s: 0.2, ..n };
+        let n = Note {
+            onset_s: 0.1,
+            offset_s: 0.2,
+            ..n
+        };
         assert_eq!(n.frames(), 3..6);
         assert_eq!(frame_of(0.1), 3);
     }
 
     #[test]
     fn bad_input_is_an_error_not_a_panic() {
-        assert!(matches!(parse_midi(b"", TrackSelection::All), Err(MidiError::Invalid { .. })));
+        assert!(matches!(
+            parse_midi(b"", TrackSelection::All),
+            Err(MidiError::Invalid { .. })
+        ));
         assert!(parse_midi(b"garbage bytes that are not midi", TrackSelection::All).is_err());
         let mut t = vec![0x00, 0x90, 60, 100, 0x83, 0x60, 0x80, 60, 0];
         t.extend(END);
         let bytes = smf_bytes(0, [0x01, 0xE0], &[t]);
         for cut in 1..bytes.len() {
-            assert!(parse_midi(&bytes[..cut], TrackSelection::All).is_err(), "cut at {cut}");
+            assert!(
+                parse_midi(&bytes[..cut], TrackSelection::All).is_err(),
+                "cut at {cut}"
+            );
         }
         let empty = smf_bytes(0, [0x01, 0xE0], &[END.to_vec()]);
-        assert!(matches!(parse_midi(&empty, TrackSelection::All), Err(MidiError::NoNotes { .. })));
+        assert!(matches!(
+            parse_midi(&empty, TrackSelection::All),
+            Err(MidiError::NoNotes { .. })
+        ));
         // Random bytes behind a valid header never panic.
         let mut rng = 12345u64;
         for _ in 0..200 {
             let mut junk = smf_bytes(0, [0x01, 0xE0], &[vec![0; 64]]);
             for b in junk.iter_mut().skip(22) {
-                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                rng = rng
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 *b = (rng >> 33) as u8;
             }
             let _ = parse_midi(&junk, TrackSelection::All);

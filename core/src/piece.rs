@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::hands::{assign_hands, Hand};
 use crate::frames::{apply_sustain, frames_from_notes, FrameInput};
+use crate::hands::{assign_hands, Hand};
 use crate::metric::{
     beat_position_at, beats_constant, beats_from_tempo_map, read_asap_annotations, Beat, Meter,
     MetricError,
@@ -37,7 +37,11 @@ impl std::fmt::Display for BeatSource {
             BeatSource::Annotations(p) => write!(f, "annotations {}", p.display()),
             BeatSource::TempoMap => write!(f, "the MIDI tempo map"),
             BeatSource::Constant { bpm, meter } => {
-                write!(f, "constant {bpm} bpm in {}/{}", meter.numerator, meter.denominator)
+                write!(
+                    f,
+                    "constant {bpm} bpm in {}/{}",
+                    meter.numerator, meter.denominator
+                )
             }
             BeatSource::None => write!(f, "none"),
         }
@@ -109,14 +113,20 @@ pub fn sibling_annotations(midi: &Path) -> Option<PathBuf> {
 /// a constant tempo when given, else the MIDI tempo map; none with `no_metric`.
 pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceError> {
     let performance = read_midi_file(midi, options.selection)?;
-    let annotations = options.beats_file.clone().or_else(|| sibling_annotations(midi));
+    let annotations = options
+        .beats_file
+        .clone()
+        .or_else(|| sibling_annotations(midi));
     let (beats, beat_source) = if options.no_metric {
         (Vec::new(), BeatSource::None)
     } else if let Some(path) = annotations {
         (read_asap_annotations(&path)?, BeatSource::Annotations(path))
     } else if let Some((bpm, meter)) = options.constant_tempo {
         let end = performance.frame_count() as f64 / crate::notes::FPS;
-        (beats_constant(bpm, meter, 0.0, end), BeatSource::Constant { bpm, meter })
+        (
+            beats_constant(bpm, meter, 0.0, end),
+            BeatSource::Constant { bpm, meter },
+        )
     } else if let Some(beats) = beats_from_tempo_map(&performance) {
         (beats, BeatSource::TempoMap)
     } else {
@@ -127,22 +137,41 @@ pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceErr
 
 impl Piece {
     /// A piece from parts already in memory.
-    pub fn new(midi_path: PathBuf, performance: Performance, beats: Vec<Beat>, beat_source: BeatSource) -> Self {
+    pub fn new(
+        midi_path: PathBuf,
+        performance: Performance,
+        beats: Vec<Beat>,
+        beat_source: BeatSource,
+    ) -> Self {
         let mut frames = frames_from_notes(&performance.notes, &beats, performance.frame_count());
         apply_sustain(&mut frames, &performance.sustain);
         mark_left_hand(&performance.notes, &mut frames);
-        Piece { midi_path, performance, beats, beat_source, frames }
+        Piece {
+            midi_path,
+            performance,
+            beats,
+            beat_source,
+            frames,
+        }
     }
 
     /// Poses of this piece as a motion clip, with times and beat positions.
-    pub fn clip(&self, poses: &[Pose], coords: CoordFrame, image_plane: Option<ImagePlane>) -> MotionClip {
+    pub fn clip(
+        &self,
+        poses: &[Pose],
+        coords: CoordFrame,
+        image_plane: Option<ImagePlane>,
+    ) -> MotionClip {
         let mut clip = MotionClip::new(coords, image_plane);
         clip.frames = poses
             .iter()
             .enumerate()
             .map(|(i, pose)| {
                 let time_s = frame_time_s(i as i64);
-                MotionFrame { beat: beat_position_at(&self.beats, time_s), ..MotionFrame::new(i as i64, time_s, *pose) }
+                MotionFrame {
+                    beat: beat_position_at(&self.beats, time_s),
+                    ..MotionFrame::new(i as i64, time_s, *pose)
+                }
             })
             .collect();
         clip

@@ -259,6 +259,9 @@ mod tests {
         let pose = Pose::from_interleaved(&[0.5; 16]);
         let back = plane.to_normalized(&plane.to_pixels(&pose));
         assert!((back.joints[0][0] - 0.5).abs() < 1e-6);
-        assert_eq!(plane.to_pixels(&Pose::default()).joints[0], [350.899_14, 267.102_02]);
+        assert_eq!(
+            plane.to_pixels(&Pose::default()).joints[0],
+            [350.899_14, 267.102_02]
+        );
     }
 }

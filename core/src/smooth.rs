@@ -91,7 +91,9 @@ impl OnlineSmoother {
         let end = self.pushed;
         let first = end.saturating_sub(self.half_width);
         (first..end).map(move |center| {
-            let lo = center.saturating_sub(self.half_width).max(end.saturating_sub(len));
+            let lo = center
+                .saturating_sub(self.half_width)
+                .max(end.saturating_sub(len));
             let mut window = [Pose::default(); 2 * MAX_HALF_WIDTH + 1];
             let count = end - lo;
             for (k, slot) in window.iter_mut().take(count).enumerate() {

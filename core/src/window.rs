@@ -79,7 +79,9 @@ pub fn piece_hand_window(frames: &[FrameInput], current: usize, out: &mut [f32])
     out[..ROLL_LEN].fill(0.0);
     for column in 0..WINDOW_FRAMES {
         let index = current as i64 - PAST_FRAMES as i64 + column as i64;
-        let Some(frame) = usize::try_from(index).ok().and_then(|i| frames.get(i)) else { continue };
+        let Some(frame) = usize::try_from(index).ok().and_then(|i| frames.get(i)) else {
+            continue;
+        };
         let mut bits = frame.left_hand.0 & frame.keys_down.0;
         while bits != 0 {
             let pitch = bits.trailing_zeros() as usize;
@@ -127,7 +129,9 @@ pub fn piece_strip(
     metric[..METRIC_ROWS * width].fill(0.0);
     for column in 0..width {
         let index = first as i64 - PAST_FRAMES as i64 + column as i64;
-        let Some(frame) = usize::try_from(index).ok().and_then(|i| piece.get(i)) else { continue };
+        let Some(frame) = usize::try_from(index).ok().and_then(|i| piece.get(i)) else {
+            continue;
+        };
         let mut bits = frame.keys_down.0;
         while bits != 0 {
             let pitch = bits.trailing_zeros() as usize;
@@ -184,7 +188,8 @@ impl FrameRing {
 
     /// The frame `age` pushes ago (0 = newest), if held.
     pub fn get(&self, age: usize) -> Option<&FrameInput> {
-        (age < self.filled).then(|| &self.frames[(self.head + WINDOW_FRAMES - 1 - age) % WINDOW_FRAMES])
+        (age < self.filled)
+            .then(|| &self.frames[(self.head + WINDOW_FRAMES - 1 - age) % WINDOW_FRAMES])
     }
 
     /// Fills the window whose newest column is the newest frame, i.e. the window of the frame
@@ -225,14 +230,19 @@ mod tests {
     use crate::metric::MetricClass;
 
     fn frame(key: u8, metric: MetricClass) -> FrameInput {
-        let mut f = FrameInput { metric, ..Default::default() };
+        let mut f = FrameInput {
+            metric,
+            ..Default::default()
+        };
         f.keys_down.insert(key);
         f
     }
 
     #[test]
     fn piece_window_centers_on_current_frame_with_zero_padding() {
-        let frames: Vec<FrameInput> = (0..100).map(|i| frame(i as u8, MetricClass::Beat)).collect();
+        let frames: Vec<FrameInput> = (0..100)
+            .map(|i| frame(i as u8, MetricClass::Beat))
+            .collect();
         let (mut roll, mut metric) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
         piece_window(&frames, 0, MetricMode::On, &mut roll, &mut metric);
         // Column 30 is the current frame 0; columns before it are padding.
@@ -249,7 +259,16 @@ mod tests {
     #[test]
     fn ring_window_equals_piece_window_of_the_frame_29_behind() {
         let frames: Vec<FrameInput> = (0..200)
-            .map(|i| frame((i * 7 % 128) as u8, if i % 10 == 0 { MetricClass::Downbeat } else { MetricClass::NoBeat }))
+            .map(|i| {
+                frame(
+                    (i * 7 % 128) as u8,
+                    if i % 10 == 0 {
+                        MetricClass::Downbeat
+                    } else {
+                        MetricClass::NoBeat
+                    },
+                )
+            })
             .collect();
         let mut ring = FrameRing::default();
         let (mut a, mut am) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
@@ -258,7 +277,13 @@ mod tests {
             ring.push(f);
             if i >= FUTURE_FRAMES {
                 ring.window(MetricMode::On, &mut a, &mut am);
-                piece_window(&frames[..=i], i - FUTURE_FRAMES, MetricMode::On, &mut b, &mut bm);
+                piece_window(
+                    &frames[..=i],
+                    i - FUTURE_FRAMES,
+                    MetricMode::On,
+                    &mut b,
+                    &mut bm,
+                );
                 assert_eq!(a, b, "frame {i}");
                 assert_eq!(am, bm, "frame {i}");
             }
@@ -267,10 +292,15 @@ mod tests {
 
     #[test]
     fn strip_columns_are_the_windows_side_by_side() {
-        let frames: Vec<FrameInput> = (0..50).map(|i| frame((i * 3 % 128) as u8, MetricClass::Beat)).collect();
+        let frames: Vec<FrameInput> = (0..50)
+            .map(|i| frame((i * 3 % 128) as u8, MetricClass::Beat))
+            .collect();
         let (t, first) = (7, 20);
         let width = strip_columns(t);
-        let (mut roll, mut metric) = (vec![0.0; 2 * PITCHES * width], vec![0.0; METRIC_ROWS * width]);
+        let (mut roll, mut metric) = (
+            vec![0.0; 2 * PITCHES * width],
+            vec![0.0; METRIC_ROWS * width],
+        );
         piece_strip(&frames, first, t, MetricMode::On, 1, &mut roll, &mut metric);
         let (mut w, mut wm) = (vec![0.0; ROLL_LEN], vec![0.0; METRIC_LEN]);
         for k in 0..t {
@@ -290,7 +320,9 @@ mod tests {
 
     #[test]
     fn anticipation_window_takes_the_future_from_the_score() {
-        let frames: Vec<FrameInput> = (0..120).map(|i| frame(i as u8, MetricClass::Beat)).collect();
+        let frames: Vec<FrameInput> = (0..120)
+            .map(|i| frame(i as u8, MetricClass::Beat))
+            .collect();
         let mut ring = FrameRing::default();
         for f in &frames[..=60] {
             ring.push(f);

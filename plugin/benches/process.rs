@@ -73,9 +73,21 @@ fn block_events(events: &mut VecDeque<PluginNoteEvent<SkeletonPianist>>) {
         let timing = i * (BLOCK as u32 / 16);
         let key = Key::Number(48 + (i / 2) as u8);
         events.push_back(if i % 2 == 0 {
-            NoteEvent::NoteOn { timing, voice_id: VoiceID::Wildcard, channel: Channel::Number(0), key, velocity: 0.7 }
+            NoteEvent::NoteOn {
+                timing,
+                voice_id: VoiceID::Wildcard,
+                channel: Channel::Number(0),
+                key,
+                velocity: 0.7,
+            }
         } else {
-            NoteEvent::NoteOff { timing, voice_id: VoiceID::Wildcard, channel: Channel::Number(0), key, velocity: 0.0 }
+            NoteEvent::NoteOff {
+                timing,
+                voice_id: VoiceID::Wildcard,
+                channel: Channel::Number(0),
+                key,
+                velocity: 0.0,
+            }
         });
     }
 }
@@ -118,7 +130,10 @@ fn bench_process(c: &mut Criterion) {
                     slices.push(std::slice::from_raw_parts_mut(right.as_mut_ptr(), BLOCK));
                 });
             }
-            let mut aux = AuxiliaryBuffers { inputs: &mut [], outputs: &mut [] };
+            let mut aux = AuxiliaryBuffers {
+                inputs: &mut [],
+                outputs: &mut [],
+            };
             black_box(plugin.process(&mut buffer, &mut aux, &mut context));
         })
     });

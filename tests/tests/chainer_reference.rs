@@ -71,7 +71,11 @@ fn max_diff(ours: &[Pose], reference: &[f64], skip: impl Fn(usize) -> bool) -> (
 
 /// A piece read as the authors' code reads it: first instrument, no metric input.
 fn compat_piece(midi: &Path) -> pianist_core::piece::Piece {
-    let options = PieceOptions { selection: TrackSelection::FirstInstrument, no_metric: true, ..Default::default() };
+    let options = PieceOptions {
+        selection: TrackSelection::FirstInstrument,
+        no_metric: true,
+        ..Default::default()
+    };
     load_piece(midi, &options).unwrap()
 }
 
@@ -152,18 +156,29 @@ fn check_raw_smoothed_pixels(every_row: bool) {
         let silent = |f: usize| !every_row && in_silent_stretch(&piece.frames, f);
         let (diff, frame) = max_diff(&raw, &expected, silent);
         eprintln!("{name}: raw max abs diff {diff:e} (frame {frame})");
-        assert!(diff < 1e-4, "{name}: raw differs by {diff} at frame {frame}");
+        assert!(
+            diff < 1e-4,
+            "{name}: raw differs by {diff} at frame {frame}"
+        );
         let (diff, frame) = max_diff(&raw, &expected, |_| false);
-        assert!(diff < 1e-3, "{name}: raw differs by {diff} at frame {frame} (silent stretches included)");
+        assert!(
+            diff < 1e-3,
+            "{name}: raw differs by {diff} at frame {frame} (silent stretches included)"
+        );
 
         // The authors' 7-frame zero-padded smoothing over the frames their script covers.
         let mut smooth = raw.clone();
         let inner = smooth_zero_padded(&raw[30..n - 30], COMPAT_2019_SMOOTH_HALF_WIDTH);
         smooth[30..n - 30].copy_from_slice(&inner);
         let (_, expected) = npy(&reference.join("smoothed_eval.npy"));
-        let (diff, frame) = max_diff(&smooth, &expected, |f| !every_row && in_silent_stretch(&piece.frames, f));
+        let (diff, frame) = max_diff(&smooth, &expected, |f| {
+            !every_row && in_silent_stretch(&piece.frames, f)
+        });
         eprintln!("{name}: smoothed max abs diff {diff:e} (frame {frame})");
-        assert!(diff < 1e-4, "{name}: smoothed differs by {diff} at frame {frame}");
+        assert!(
+            diff < 1e-4,
+            "{name}: smoothed differs by {diff} at frame {frame}"
+        );
 
         let plane = model.image_plane();
         let (shape, expected) = npy(&reference.join("pixels_eval.npy"));
@@ -191,22 +206,38 @@ fn check_raw_smoothed_pixels(every_row: bool) {
 #[ignore = "known gap: per-window BatchNorm differs by up to 4.4e-3 after silent stretches"]
 fn per_window_batch_norm_equals_what_the_authors_script_computes() {
     let Some(dir) = data_dir() else { return };
-    let mut model = PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
+    let mut model =
+        PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
     model.net.batch_norm_per_window = true;
     for (name, midi, reference) in pieces(&dir) {
         let piece = compat_piece(&midi);
-        let raw = generate(&model, &piece.frames, &GenerateOptions { metric: MetricMode::Off, smooth: false, compat_2019: true, ..Default::default() });
+        let raw = generate(
+            &model,
+            &piece.frames,
+            &GenerateOptions {
+                metric: MetricMode::Off,
+                smooth: false,
+                compat_2019: true,
+                ..Default::default()
+            },
+        );
         let (_, expected) = npy(&reference.join("raw_train.npy"));
         // Silent windows normalize rounding noise (variance ~0): skip them, and the frames after
         // one while the LSTM state still carries it (5 s).
         let silent: Vec<bool> = (0..piece.frames.len())
-            .map(|f| (f.saturating_sub(30)..(f + 30).min(piece.frames.len())).all(|g| piece.frames[g].keys_down.is_empty()))
+            .map(|f| {
+                (f.saturating_sub(30)..(f + 30).min(piece.frames.len()))
+                    .all(|g| piece.frames[g].keys_down.is_empty())
+            })
             .collect();
         let skip = |f: usize| silent[f.saturating_sub(150)..=f].iter().any(|&s| s);
         let (diff, frame) = max_diff(&raw, &expected, skip);
         eprintln!("{name}: per-window BatchNorm max abs diff {diff:e} (frame {frame})");
         // The issue asks 1e-3; Beethoven reaches 1.06e-3 at frame 2100 (a near-silent window:
         // its variance is tiny, so rounding noise is normalized up). Known gap, reported.
-        assert!(diff < 2e-3, "{name}: per-window output differs by {diff} at frame {frame}");
+        assert!(
+            diff < 2e-3,
+            "{name}: per-window output differs by {diff} at frame {frame}"
+        );
     }
 }
