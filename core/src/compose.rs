@@ -35,7 +35,13 @@ pub struct Composition {
 const MAJOR: [i32; 7] = [0, 2, 4, 5, 7, 9, 11];
 const MINOR: [i32; 7] = [0, 2, 3, 5, 7, 8, 10];
 /// Chord roots as scale degrees for a few common progressions.
-const PROGRESSIONS: [[usize; 4]; 5] = [[0, 3, 4, 0], [0, 5, 3, 4], [0, 4, 5, 3], [1, 4, 0, 0], [0, 3, 1, 4]];
+const PROGRESSIONS: [[usize; 4]; 5] = [
+    [0, 3, 4, 0],
+    [0, 5, 3, 4],
+    [0, 4, 5, 3],
+    [1, 4, 0, 0],
+    [0, 3, 1, 4],
+];
 
 #[derive(Clone, Copy)]
 enum Accompaniment {
@@ -50,7 +56,10 @@ enum Accompaniment {
 pub fn compose(seed: u64, duration_s: f64) -> Composition {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let meter = [(4, 4), (3, 4), (2, 4), (6, 8)][rng.random_range(0..4)];
-    let meter = Meter { numerator: meter.0, denominator: meter.1 };
+    let meter = Meter {
+        numerator: meter.0,
+        denominator: meter.1,
+    };
     let (beats_per_bar, _) = meter.grouping();
     let bpm: f64 = rng.random_range(56.0..150.0);
     let scale = if rng.random_bool(0.7) { MAJOR } else { MINOR };
@@ -68,8 +77,13 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
     while t < duration_s {
         // A phrase: 4 bars with one progression, one pattern and a dynamic arc.
         let progression = PROGRESSIONS[rng.random_range(0..PROGRESSIONS.len())];
-        let pattern = [Accompaniment::Block, Accompaniment::Alberti, Accompaniment::Waltz, Accompaniment::Octaves, Accompaniment::Walking]
-            [rng.random_range(0..5)];
+        let pattern = [
+            Accompaniment::Block,
+            Accompaniment::Alberti,
+            Accompaniment::Waltz,
+            Accompaniment::Octaves,
+            Accompaniment::Walking,
+        ][rng.random_range(0..5)];
         let base_velocity: f64 = rng.random_range(45.0..95.0);
         let right_silent = rng.random_bool(0.12);
         let left_silent = !right_silent && rng.random_bool(0.12);
@@ -77,29 +91,57 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
         let tempo_scale: f64 = rng.random_range(0.9..1.1);
         let density: f64 = rng.random_range(0.3..0.95);
         for (bar_in_phrase, &root_degree) in progression.iter().enumerate() {
-            let arc = 1.0 + 0.25 * ((bar_in_phrase as f64 + 0.5) / 4.0 * std::f64::consts::PI).sin();
-            let bar_beat_s = beat_s * tempo_scale * if bar_in_phrase == 3 { rng.random_range(1.0..1.15) } else { 1.0 };
+            let arc =
+                1.0 + 0.25 * ((bar_in_phrase as f64 + 0.5) / 4.0 * std::f64::consts::PI).sin();
+            let bar_beat_s = beat_s
+                * tempo_scale
+                * if bar_in_phrase == 3 {
+                    rng.random_range(1.0..1.15)
+                } else {
+                    1.0
+                };
             let bar_start = t;
-            let chord: Vec<i32> = [0, 2, 4].iter().map(|d| degree_pitch(tonic - 12, &scale, root_degree as i32 + d)).collect();
+            let chord: Vec<i32> = [0, 2, 4]
+                .iter()
+                .map(|d| degree_pitch(tonic - 12, &scale, root_degree as i32 + d))
+                .collect();
             if pedal {
-                sustain.push(PedalChange { time_s: (bar_start - 0.02).max(0.0), down: false, channel: 0 });
-                sustain.push(PedalChange { time_s: bar_start + 0.05, down: true, channel: 0 });
+                sustain.push(PedalChange {
+                    time_s: (bar_start - 0.02).max(0.0),
+                    down: false,
+                    channel: 0,
+                });
+                sustain.push(PedalChange {
+                    time_s: bar_start + 0.05,
+                    down: true,
+                    channel: 0,
+                });
             }
             for b in 0..beats_per_bar as usize {
-                let kind = if b == 0 { BeatKind::Downbeat } else { BeatKind::Beat };
-                beats.push(Beat { time_s: bar_start + b as f64 * bar_beat_s, kind });
+                let kind = if b == 0 {
+                    BeatKind::Downbeat
+                } else {
+                    BeatKind::Beat
+                };
+                beats.push(Beat {
+                    time_s: bar_start + b as f64 * bar_beat_s,
+                    kind,
+                });
             }
             let steps = beats_per_bar as usize * subdivisions;
             let step_s = bar_beat_s / subdivisions as f64;
             let velocity = |rng: &mut ChaCha8Rng, accent: bool| -> u8 {
-                let v = base_velocity * arc * if accent { 1.15 } else { 1.0 } + rng.random_range(-8.0..8.0);
+                let v = base_velocity * arc * if accent { 1.15 } else { 1.0 }
+                    + rng.random_range(-8.0..8.0);
                 v.clamp(15.0, 127.0) as u8
             };
             // Right hand: a melody over the bar.
             if !right_silent {
                 let mut s = 0;
                 while s < steps {
-                    let len = *[1usize, 1, 2, 2, 3, 4].get(rng.random_range(0..6)).unwrap_or(&1);
+                    let len = *[1usize, 1, 2, 2, 3, 4]
+                        .get(rng.random_range(0..6))
+                        .unwrap_or(&1);
                     let len = len.min(steps - s);
                     if rng.random_bool(density) {
                         let step: i32 = match rng.random_range(0..10) {
@@ -112,11 +154,25 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                         let onset = bar_start + s as f64 * step_s + rng.random_range(-0.015..0.015);
                         let held = len as f64 * step_s * rng.random_range(0.6..1.0);
                         let accent = s % subdivisions == 0;
-                        push_note(&mut notes, onset, held, pitch, velocity(&mut rng, accent), 0);
+                        push_note(
+                            &mut notes,
+                            onset,
+                            held,
+                            pitch,
+                            velocity(&mut rng, accent),
+                            0,
+                        );
                         if rng.random_bool(0.15) {
                             // A third below as a second voice.
                             let lower = degree_pitch(tonic, &scale, melody_degree - 2);
-                            push_note(&mut notes, onset + 0.005, held, lower, velocity(&mut rng, false), 0);
+                            push_note(
+                                &mut notes,
+                                onset + 0.005,
+                                held,
+                                lower,
+                                velocity(&mut rng, false),
+                                0,
+                            );
                         }
                     }
                     s += len;
@@ -132,28 +188,85 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                     match pattern {
                         Accompaniment::Block if on_beat => {
                             for &p in &chord {
-                                push_note(&mut notes, onset, bar_beat_s * 0.9, p, velocity(&mut rng, beat_index == 0), 1);
+                                push_note(
+                                    &mut notes,
+                                    onset,
+                                    bar_beat_s * 0.9,
+                                    p,
+                                    velocity(&mut rng, beat_index == 0),
+                                    1,
+                                );
                             }
                         }
                         Accompaniment::Alberti => {
                             let order = [0, 2, 1, 2];
-                            push_note(&mut notes, onset, step_s * 0.95, lh(order[s % 4]), velocity(&mut rng, s == 0), 1);
+                            push_note(
+                                &mut notes,
+                                onset,
+                                step_s * 0.95,
+                                lh(order[s % 4]),
+                                velocity(&mut rng, s == 0),
+                                1,
+                            );
                         }
                         Accompaniment::Waltz if on_beat => {
                             if beat_index == 0 {
-                                push_note(&mut notes, onset, bar_beat_s * 0.9, chord[0] - 12, velocity(&mut rng, true), 1);
+                                push_note(
+                                    &mut notes,
+                                    onset,
+                                    bar_beat_s * 0.9,
+                                    chord[0] - 12,
+                                    velocity(&mut rng, true),
+                                    1,
+                                );
                             } else {
-                                push_note(&mut notes, onset, bar_beat_s * 0.6, chord[1], velocity(&mut rng, false), 1);
-                                push_note(&mut notes, onset, bar_beat_s * 0.6, chord[2], velocity(&mut rng, false), 1);
+                                push_note(
+                                    &mut notes,
+                                    onset,
+                                    bar_beat_s * 0.6,
+                                    chord[1],
+                                    velocity(&mut rng, false),
+                                    1,
+                                );
+                                push_note(
+                                    &mut notes,
+                                    onset,
+                                    bar_beat_s * 0.6,
+                                    chord[2],
+                                    velocity(&mut rng, false),
+                                    1,
+                                );
                             }
                         }
                         Accompaniment::Octaves if on_beat => {
-                            let p = if beat_index % 2 == 0 { chord[0] - 12 } else { chord[0] };
-                            push_note(&mut notes, onset, bar_beat_s * 0.8, p, velocity(&mut rng, beat_index == 0), 1);
+                            let p = if beat_index % 2 == 0 {
+                                chord[0] - 12
+                            } else {
+                                chord[0]
+                            };
+                            push_note(
+                                &mut notes,
+                                onset,
+                                bar_beat_s * 0.8,
+                                p,
+                                velocity(&mut rng, beat_index == 0),
+                                1,
+                            );
                         }
                         Accompaniment::Walking if on_beat => {
-                            let p = degree_pitch(tonic - 12, &scale, root_degree as i32 + beat_index as i32 % 4);
-                            push_note(&mut notes, onset, bar_beat_s * 0.85, p, velocity(&mut rng, beat_index == 0), 1);
+                            let p = degree_pitch(
+                                tonic - 12,
+                                &scale,
+                                root_degree as i32 + beat_index as i32 % 4,
+                            );
+                            push_note(
+                                &mut notes,
+                                onset,
+                                bar_beat_s * 0.85,
+                                p,
+                                velocity(&mut rng, beat_index == 0),
+                                1,
+                            );
                         }
                         _ => {}
                     }
@@ -164,11 +277,22 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
         }
     }
     if sustain.last().is_some_and(|p| p.down) {
-        sustain.push(PedalChange { time_s: t, down: false, channel: 0 });
+        sustain.push(PedalChange {
+            time_s: t,
+            down: false,
+            channel: 0,
+        });
     }
     notes.sort_by(|a, b| a.onset_s.total_cmp(&b.onset_s).then(a.pitch.cmp(&b.pitch)));
     let _ = bar;
-    Composition { notes, sustain, beats, meter, bpm, duration_s: t }
+    Composition {
+        notes,
+        sustain,
+        beats,
+        meter,
+        bpm,
+        duration_s: t,
+    }
 }
 
 fn degree_pitch(tonic: i32, scale: &[i32; 7], degree: i32) -> i32 {
@@ -178,7 +302,14 @@ fn degree_pitch(tonic: i32, scale: &[i32; 7], degree: i32) -> i32 {
 }
 
 /// Adds a note, its pitch kept on the 88 keys.
-fn push_note(notes: &mut Vec<Note>, onset_s: f64, held_s: f64, pitch: i32, velocity: u8, track: u16) {
+fn push_note(
+    notes: &mut Vec<Note>,
+    onset_s: f64,
+    held_s: f64,
+    pitch: i32,
+    velocity: u8,
+    track: u16,
+) {
     let onset_s = onset_s.max(0.0);
     let pitch = pitch.clamp(21, 108) as u8;
     notes.push(Note {
@@ -191,20 +322,67 @@ fn push_note(notes: &mut Vec<Note>, onset_s: f64, held_s: f64, pitch: i32, veloc
     });
 }
 
+/// Eighth notes at 120 bpm in 4/4, one per `(quarter, key)`: a file with known beat positions
+/// for tests of score following, written by the same encoder as the composer's pieces.
+pub fn eighths_at_quarters(notes: &[(u32, u8)]) -> Composition {
+    const QUARTER_S: f64 = 0.5;
+    let notes: Vec<Note> = notes
+        .iter()
+        .map(|&(quarter, key)| Note {
+            onset_s: quarter as f64 * QUARTER_S,
+            offset_s: (quarter as f64 + 0.5) * QUARTER_S,
+            pitch: key,
+            velocity: 100,
+            channel: 0,
+            track: 0,
+        })
+        .collect();
+    let duration_s = notes.iter().map(|n| n.offset_s).fold(0.0, f64::max);
+    Composition {
+        notes,
+        sustain: Vec::new(),
+        beats: Vec::new(),
+        meter: Meter {
+            numerator: 4,
+            denominator: 4,
+        },
+        bpm: 120.0,
+        duration_s,
+    }
+}
+
 /// Encodes a composition as a standard MIDI file (format 1: a tempo track, right hand, left
 /// hand), at 480 ticks per quarter and the nominal tempo; rubato is kept in the tick times.
 pub fn to_midi_bytes(piece: &Composition) -> Vec<u8> {
     use midly::num::{u15, u24, u28, u4, u7};
-    use midly::{Format, Header, MetaMessage, MidiMessage, Smf, Timing, TrackEvent, TrackEventKind};
+    use midly::{
+        Format, Header, MetaMessage, MidiMessage, Smf, Timing, TrackEvent, TrackEventKind,
+    };
     const TPQ: u16 = 480;
     // Ticks per second at the nominal tempo, in quarter notes.
-    let quarter_s = 60.0 / piece.bpm * if piece.meter.denominator == 8 { 1.5 } else { 1.0 };
+    let quarter_s = 60.0 / piece.bpm
+        * if piece.meter.denominator == 8 {
+            1.5
+        } else {
+            1.0
+        };
     let ticks = |t: f64| (t / quarter_s * TPQ as f64).round().max(0.0) as u64;
     let tempo_us = (quarter_s * 1e6).round() as u32;
     let den_pow = piece.meter.denominator.trailing_zeros() as u8;
     let mut tempo_track = vec![
-        (0u64, TrackEventKind::Meta(MetaMessage::Tempo(u24::new(tempo_us)))),
-        (0, TrackEventKind::Meta(MetaMessage::TimeSignature(piece.meter.numerator, den_pow, 24, 8))),
+        (
+            0u64,
+            TrackEventKind::Meta(MetaMessage::Tempo(u24::new(tempo_us))),
+        ),
+        (
+            0,
+            TrackEventKind::Meta(MetaMessage::TimeSignature(
+                piece.meter.numerator,
+                den_pow,
+                24,
+                8,
+            )),
+        ),
     ];
     let first_beat = piece.beats.first().map_or(0.0, |b| b.time_s);
     if first_beat > 0.0 {
@@ -216,16 +394,54 @@ pub fn to_midi_bytes(piece: &Composition) -> Vec<u8> {
         let hand = &mut hands[(n.track as usize).min(1)];
         let channel = u4::new(n.track.min(1) as u8);
         let key = u7::new(n.pitch.min(127));
-        hand.push((ticks(n.onset_s), TrackEventKind::Midi { channel, message: MidiMessage::NoteOn { key, vel: u7::new(n.velocity.min(127)) } }));
-        hand.push((ticks(n.offset_s).max(ticks(n.onset_s) + 1), TrackEventKind::Midi { channel, message: MidiMessage::NoteOff { key, vel: u7::new(0) } }));
+        hand.push((
+            ticks(n.onset_s),
+            TrackEventKind::Midi {
+                channel,
+                message: MidiMessage::NoteOn {
+                    key,
+                    vel: u7::new(n.velocity.min(127)),
+                },
+            },
+        ));
+        hand.push((
+            ticks(n.offset_s).max(ticks(n.onset_s) + 1),
+            TrackEventKind::Midi {
+                channel,
+                message: MidiMessage::NoteOff {
+                    key,
+                    vel: u7::new(0),
+                },
+            },
+        ));
     }
     for p in &piece.sustain {
         let value = if p.down { 127 } else { 0 };
-        hands[1].push((ticks(p.time_s), TrackEventKind::Midi { channel: u4::new(1), message: MidiMessage::Controller { controller: u7::new(64), value: u7::new(value) } }));
+        hands[1].push((
+            ticks(p.time_s),
+            TrackEventKind::Midi {
+                channel: u4::new(1),
+                message: MidiMessage::Controller {
+                    controller: u7::new(64),
+                    value: u7::new(value),
+                },
+            },
+        ));
     }
     let to_track = |mut events: Vec<(u64, TrackEventKind<'static>)>| {
         // Note-offs before note-ons at the same tick, so a repeated key is released first.
-        events.sort_by_key(|(t, e)| (*t, matches!(e, TrackEventKind::Midi { message: MidiMessage::NoteOn { .. }, .. })));
+        events.sort_by_key(|(t, e)| {
+            (
+                *t,
+                matches!(
+                    e,
+                    TrackEventKind::Midi {
+                        message: MidiMessage::NoteOn { .. },
+                        ..
+                    }
+                ),
+            )
+        });
         let mut last = 0u64;
         let mut track: Vec<TrackEvent<'static>> = events
             .into_iter()
@@ -235,7 +451,10 @@ pub fn to_midi_bytes(piece: &Composition) -> Vec<u8> {
                 TrackEvent { delta, kind }
             })
             .collect();
-        track.push(TrackEvent { delta: u28::new(0), kind: TrackEventKind::Meta(MetaMessage::EndOfTrack) });
+        track.push(TrackEvent {
+            delta: u28::new(0),
+            kind: TrackEventKind::Meta(MetaMessage::EndOfTrack),
+        });
         track
     };
     let [right, left] = hands;
@@ -244,7 +463,8 @@ pub fn to_midi_bytes(piece: &Composition) -> Vec<u8> {
         tracks: vec![to_track(tempo_track), to_track(right), to_track(left)],
     };
     let mut out = Vec::new();
-    smf.write_std(&mut out).expect("writing to memory cannot fail");
+    smf.write_std(&mut out)
+        .expect("writing to memory cannot fail");
     out
 }
 
@@ -259,8 +479,15 @@ mod tests {
         let b = compose(3, 30.0);
         assert_eq!(a.notes, b.notes);
         assert_ne!(compose(4, 30.0).notes, a.notes);
-        assert!(a.duration_s >= 30.0 && a.notes.len() > 40, "{} notes", a.notes.len());
-        assert!(a.notes.iter().all(|n| (21..=108).contains(&n.pitch) && n.offset_s > n.onset_s));
+        assert!(
+            a.duration_s >= 30.0 && a.notes.len() > 40,
+            "{} notes",
+            a.notes.len()
+        );
+        assert!(a
+            .notes
+            .iter()
+            .all(|n| (21..=108).contains(&n.pitch) && n.offset_s > n.onset_s));
         assert!(a.beats.windows(2).all(|w| w[1].time_s > w[0].time_s));
         assert_eq!(a.beats[0].kind, BeatKind::Downbeat);
     }

@@ -101,32 +101,9 @@ fn seconds_to_quarters(map: &TempoMap, seconds: f64) -> f64 {
 pub(crate) mod tests {
     use super::*;
 
-    /// A type-0 MIDI file at 480 tpq and the default 120 bpm: `notes` as (quarter, key).
+    /// A MIDI file at 120 bpm: eighth notes at `(quarter, key)`.
     pub(crate) fn midi_bytes(notes: &[(u32, u8)]) -> Vec<u8> {
-        let mut track = Vec::new();
-        let mut now = 0u32;
-        let vlq = |mut v: u32, out: &mut Vec<u8>| {
-            let mut bytes = vec![(v & 0x7F) as u8];
-            v >>= 7;
-            while v > 0 {
-                bytes.push((v & 0x7F) as u8 | 0x80);
-                v >>= 7;
-            }
-            out.extend(bytes.iter().rev());
-        };
-        for &(quarter, key) in notes {
-            let on = quarter * 480;
-            vlq(on - now, &mut track);
-            track.extend([0x90, key, 100]);
-            vlq(240, &mut track);
-            track.extend([0x80, key, 0]);
-            now = on + 240;
-        }
-        track.extend([0x00, 0xFF, 0x2F, 0x00]);
-        let mut bytes = b"MThd\0\0\0\x06\0\0\0\x01\x01\xE0MTrk".to_vec();
-        bytes.extend((track.len() as u32).to_be_bytes());
-        bytes.extend(track);
-        bytes
+        pianist_core::compose::to_midi_bytes(&pianist_core::compose::eighths_at_quarters(notes))
     }
 
     #[test]

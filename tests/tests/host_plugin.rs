@@ -409,7 +409,16 @@ fn anticipation_mode_follows_a_score_with_no_latency() {
     let osc = OscListener::start();
     let dir = tempfile::tempdir().unwrap();
     let score = dir.path().join("score.mid");
-    std::fs::write(&score, smf(&[(0, 60), (1, 64), (2, 67), (3, 72)])).unwrap();
+    std::fs::write(
+        &score,
+        pianist_core::compose::to_midi_bytes(&pianist_core::compose::eighths_at_quarters(&[
+            (0, 60),
+            (1, 64),
+            (2, 67),
+            (3, 72),
+        ])),
+    )
+    .unwrap();
     let score_text = score.display().to_string();
     let mut plugin = configured_plugin(&osc, "anticipation", |s| {
         set_field(s, "score-path", json!(score_text))
@@ -435,34 +444,6 @@ fn anticipation_mode_follows_a_score_with_no_latency() {
     assert_eq!(frames[0].frame_index, 0);
     assert_frames_sane(&frames);
     plugin.deactivate(processor);
-}
-
-/// A type-0 MIDI file at 480 ticks per quarter: eighth notes at the given quarters.
-fn smf(notes: &[(u32, u8)]) -> Vec<u8> {
-    let mut track = Vec::new();
-    let mut now = 0u32;
-    let vlq = |mut v: u32, out: &mut Vec<u8>| {
-        let mut bytes = vec![(v & 0x7F) as u8];
-        v >>= 7;
-        while v > 0 {
-            bytes.push((v & 0x7F) as u8 | 0x80);
-            v >>= 7;
-        }
-        out.extend(bytes.iter().rev());
-    };
-    for &(quarter, key) in notes {
-        let on = quarter * 480;
-        vlq(on - now, &mut track);
-        track.extend([0x90, key, 90]);
-        vlq(240, &mut track);
-        track.extend([0x80, key, 0]);
-        now = on + 240;
-    }
-    track.extend([0x00, 0xFF, 0x2F, 0x00]);
-    let mut bytes = b"MThd\0\0\0\x06\0\0\0\x01\x01\xE0MTrk".to_vec();
-    bytes.extend((track.len() as u32).to_be_bytes());
-    bytes.extend(track);
-    bytes
 }
 
 #[test]
