@@ -8,8 +8,9 @@
 //!   2 frames ahead of the played frame so the centered smoother still gives zero latency;
 //! - procedural: the procedural performer, causal, zero latency, no model.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError, Weak};
 
+use crate::fast::{FastNet, FastStream};
 use crate::frames::FrameInput;
 use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
 use crate::model_file::PianistModel;
@@ -43,31 +44,88 @@ pub struct PoseOut {
     pub pixels: Pose,
 }
 
-/// The network stepped one window at a time with its LSTM state.
+/// The fast-path weights of every model an engine was built for while the model lives, so
+/// several engines (a mode change, a worker restart) share one extraction.
+static FAST_NETS: Mutex<Vec<(Weak<PianistModel>, Arc<FastNet>)>> = Mutex::new(Vec::new());
+
+/// The model's fast-path weights, extracted on first use and shared afterwards; `None` when
+/// the fast path refuses the model (e.g. `batch_norm_per_window`), so burn runs it.
+pub fn fast_net_for(model: &Arc<PianistModel>) -> Option<Arc<FastNet>> {
+    let mut cache = FAST_NETS.lock().unwrap_or_else(PoisonError::into_inner);
+    cache.retain(|(weak, _)| weak.strong_count() > 0);
+    if let Some((_, net)) = cache
+        .iter()
+        .find(|(weak, _)| std::ptr::eq(weak.as_ptr(), Arc::as_ptr(model)))
+    {
+        return Some(net.clone());
+    }
+    let net = Arc::new(FastNet::from_model(model).ok()?);
+    cache.push((Arc::downgrade(model), net.clone()));
+    Some(net)
+}
+
+/// The network on burn, stepped one window at a time with its LSTM state, on the windows of
+/// its own [`FrameRing`]: the fallback for models the fast path refuses. Allocates per step.
 struct ModelStepper {
     model: Arc<PianistModel>,
     state: Option<NetState>,
     device: burn::prelude::Device,
+    ring: FrameRing,
+    roll: Vec<f32>,
+    metric: Vec<f32>,
 }
 
 impl ModelStepper {
-    fn step(&mut self, roll: &[f32], metric: &[f32]) -> Pose {
+    fn new(model: Arc<PianistModel>) -> Self {
+        ModelStepper {
+            model,
+            state: None,
+            device: default_device(),
+            ring: FrameRing::default(),
+            roll: vec![0.0; ROLL_LEN],
+            metric: vec![0.0; METRIC_LEN],
+        }
+    }
+
+    /// Runs the network on the window in `roll` and `metric`.
+    fn run(&mut self) -> Pose {
         let channels = self.model.header.config.roll_channels;
-        let mut input = roll.to_vec();
+        let mut input = self.roll.clone();
         // Channels beyond the key roll (the hand hint) are not known live: zeros.
         input.resize(ROLL_LEN * channels, 0.0);
         let (out, state) = self.model.net.step(
             roll_tensor(input, 1, channels, &self.device),
-            metric_tensor(metric.to_vec(), 1, &self.device),
+            metric_tensor(self.metric.clone(), 1, &self.device),
             self.state.take(),
         );
         self.state = Some(state);
         Pose::from_interleaved(&to_vec(out))
     }
+
+    /// The window whose newest column is the newest frame.
+    fn step(&mut self, mode: MetricMode) -> Pose {
+        self.ring.window(mode, &mut self.roll, &mut self.metric);
+        self.run()
+    }
+
+    /// The window of the frame `ahead` after the newest, its future from `future`.
+    fn step_ahead(&mut self, future: &[FrameInput], ahead: usize, mode: MetricMode) -> Pose {
+        self.ring
+            .window_ahead(future, ahead, mode, &mut self.roll, &mut self.metric);
+        self.run()
+    }
+
+    fn reset(&mut self) {
+        self.ring.reset();
+        self.state = None;
+    }
 }
 
 /// Both variants are boxed: each is large, and the engine moves between threads at start-up.
 enum Core {
+    /// The fast path: incremental, allocation-free steps (its own frame window).
+    Fast(Box<FastStream>),
+    /// burn on the windows of the engine's [`FrameRing`].
     Model(Box<ModelStepper>),
     Procedural(Box<ProceduralPerformer>),
 }
@@ -76,11 +134,8 @@ enum Core {
 pub struct LiveEngine {
     core: Core,
     image_plane: ImagePlane,
-    ring: FrameRing,
     smoother: Option<OnlineSmoother>,
     metric_mode: MetricMode,
-    roll: Vec<f32>,
-    metric: Vec<f32>,
     /// Anticipation: the frames before the lead have been run since the last reset.
     primed: bool,
 }
@@ -91,22 +146,24 @@ impl LiveEngine {
         let (core, image_plane) = match generator {
             Generator::Model(model) => {
                 let plane = model.image_plane();
-                let stepper = ModelStepper { model, state: None, device: default_device() };
-                (Core::Model(Box::new(stepper)), plane)
+                let core = match fast_net_for(&model) {
+                    Some(net) => Core::Fast(Box::new(FastStream::new(net))),
+                    None => Core::Model(Box::new(ModelStepper::new(model))),
+                };
+                (core, plane)
             }
-            Generator::Procedural { style, seed } => {
-                (Core::Procedural(Box::new(ProceduralPerformer::new(style, seed))), ImagePlane::default())
-            }
+            Generator::Procedural { style, seed } => (
+                Core::Procedural(Box::new(ProceduralPerformer::new(style, seed))),
+                ImagePlane::default(),
+            ),
         };
-        let smoother = (smoothing && matches!(core, Core::Model(_))).then(|| OnlineSmoother::new(DEFAULT_HALF_WIDTH));
+        let smoother = (smoothing && !matches!(core, Core::Procedural(_)))
+            .then(|| OnlineSmoother::new(DEFAULT_HALF_WIDTH));
         LiveEngine {
             core,
             image_plane,
-            ring: FrameRing::default(),
             smoother,
             metric_mode: MetricMode::On,
-            roll: vec![0.0; ROLL_LEN],
-            metric: vec![0.0; METRIC_LEN],
             primed: false,
         }
     }
@@ -120,13 +177,15 @@ impl LiveEngine {
     pub fn latency_frames(&self, anticipation: bool) -> usize {
         match self.core {
             Core::Procedural(_) => 0,
-            Core::Model(_) if anticipation => 0,
-            Core::Model(_) => FUTURE_FRAMES + self.smoother_delay(),
+            Core::Fast(_) | Core::Model(_) if anticipation => 0,
+            Core::Fast(_) | Core::Model(_) => FUTURE_FRAMES + self.smoother_delay(),
         }
     }
 
     fn smoother_delay(&self) -> usize {
-        self.smoother.as_ref().map_or(0, OnlineSmoother::delay_frames)
+        self.smoother
+            .as_ref()
+            .map_or(0, OnlineSmoother::delay_frames)
     }
 
     /// The image plane poses are mapped to.
@@ -149,19 +208,30 @@ impl LiveEngine {
     /// Live mode: pushes the newest frame; returns the pose of an older frame once the window
     /// and smoother have filled (`frames_behind` says which).
     pub fn push_live(&mut self, frame: &FrameInput) -> Option<PoseOut> {
-        self.ring.push(frame);
+        let behind = FUTURE_FRAMES + self.smoother_delay();
         match &mut self.core {
-            Core::Procedural(p) => {
-                let pixels = p.step(frame, &[]);
-                Some(PoseOut { frames_behind: 0, normalized: self.image_plane.to_normalized(&pixels), pixels })
-            }
-            Core::Model(stepper) => {
-                if self.ring.filled() <= FUTURE_FRAMES {
+            Core::Fast(stream) => {
+                stream.push_frame(frame);
+                if stream.filled() <= FUTURE_FRAMES {
                     return None;
                 }
-                self.ring.window(self.metric_mode, &mut self.roll, &mut self.metric);
-                let raw = stepper.step(&self.roll, &self.metric);
-                let behind = FUTURE_FRAMES + self.smoother_delay();
+                let raw = Pose::from_interleaved(&stream.step(self.metric_mode));
+                self.finish(raw, behind)
+            }
+            Core::Procedural(p) => {
+                let pixels = p.step(frame, &[]);
+                Some(PoseOut {
+                    frames_behind: 0,
+                    normalized: self.image_plane.to_normalized(&pixels),
+                    pixels,
+                })
+            }
+            Core::Model(stepper) => {
+                stepper.ring.push(frame);
+                if stepper.ring.filled() <= FUTURE_FRAMES {
+                    return None;
+                }
+                let raw = stepper.step(self.metric_mode);
                 self.finish(raw, behind)
             }
         }
@@ -170,42 +240,64 @@ impl LiveEngine {
     /// Anticipation mode: pushes the played frame with the score's frames after it (`future[0]`
     /// is the next frame; 31 are used, fewer are zero padding); returns the pose of the played
     /// frame itself.
-    pub fn push_anticipated(&mut self, played: &FrameInput, future: &[FrameInput]) -> Option<PoseOut> {
-        self.ring.push(played);
-        let lead = self.smoother_delay();
+    pub fn push_anticipated(
+        &mut self,
+        played: &FrameInput,
+        future: &[FrameInput],
+    ) -> Option<PoseOut> {
+        if let Core::Procedural(p) = &mut self.core {
+            let pixels = p.step(played, future);
+            return Some(PoseOut {
+                frames_behind: 0,
+                normalized: self.image_plane.to_normalized(&pixels),
+                pixels,
+            });
+        }
         match &mut self.core {
-            Core::Procedural(p) => {
-                let pixels = p.step(played, future);
-                Some(PoseOut { frames_behind: 0, normalized: self.image_plane.to_normalized(&pixels), pixels })
+            Core::Fast(stream) => stream.push_frame(played),
+            Core::Model(stepper) => stepper.ring.push(played),
+            Core::Procedural(_) => {}
+        }
+        let lead = self.smoother_delay();
+        // After a reset the frames between the played one and the lead run first, so the LSTM
+        // sees every frame once and the smoother is full.
+        let first = if self.primed { lead } else { 0 };
+        self.primed = true;
+        let mut out = None;
+        for ahead in first..=lead {
+            let raw = self.step_ahead(future, ahead);
+            out = match self.smoother.as_mut() {
+                Some(s) => s.push(raw),
+                None => Some(raw),
+            };
+        }
+        out.map(|normalized| PoseOut {
+            frames_behind: 0,
+            normalized,
+            pixels: self.image_plane.to_pixels(&normalized),
+        })
+    }
+
+    /// The network's raw pose for the window `ahead` frames after the newest played one.
+    fn step_ahead(&mut self, future: &[FrameInput], ahead: usize) -> Pose {
+        match &mut self.core {
+            Core::Fast(stream) => {
+                Pose::from_interleaved(&stream.step_ahead(future, ahead, self.metric_mode))
             }
-            Core::Model(stepper) => {
-                // After a reset the frames between the played one and the lead run first, so
-                // the LSTM sees every frame once and the smoother is full.
-                let first = if self.primed { lead } else { 0 };
-                self.primed = true;
-                let mut out = None;
-                for ahead in first..=lead {
-                    self.ring.window_ahead(future, ahead, self.metric_mode, &mut self.roll, &mut self.metric);
-                    let raw = stepper.step(&self.roll, &self.metric);
-                    out = match self.smoother.as_mut() {
-                        Some(s) => s.push(raw),
-                        None => Some(raw),
-                    };
-                }
-                out.map(|normalized| PoseOut { frames_behind: 0, normalized, pixels: self.image_plane.to_pixels(&normalized) })
-            }
+            Core::Model(stepper) => stepper.step_ahead(future, ahead, self.metric_mode),
+            Core::Procedural(_) => unreachable!("the procedural performer has no window"),
         }
     }
 
     /// Forgets the window, the LSTM state and the smoother (after a transport jump or loop).
     pub fn reset(&mut self) {
-        self.ring.reset();
         self.primed = false;
         if let Some(s) = self.smoother.as_mut() {
             s.reset();
         }
         match &mut self.core {
-            Core::Model(stepper) => stepper.state = None,
+            Core::Fast(stream) => stream.reset(),
+            Core::Model(stepper) => stepper.reset(),
             Core::Procedural(p) => p.reset(),
         }
     }
@@ -243,7 +335,11 @@ mod tests {
         }
         assert_eq!(outputs.len(), 80 - 31);
         for (frame, pose) in outputs {
-            for (a, b) in pose.to_interleaved().iter().zip(offline[frame].to_interleaved()) {
+            for (a, b) in pose
+                .to_interleaved()
+                .iter()
+                .zip(offline[frame].to_interleaved())
+            {
                 assert!((a - b).abs() < 1e-5, "frame {frame}");
             }
         }
@@ -254,12 +350,22 @@ mod tests {
 
     #[test]
     fn procedural_mode_has_zero_latency_and_stays_on_the_canvas() {
-        let mut engine = LiveEngine::new(Generator::Procedural { style: Style::expressive(), seed: 3 }, true);
+        let mut engine = LiveEngine::new(
+            Generator::Procedural {
+                style: Style::expressive(),
+                seed: 3,
+            },
+            true,
+        );
         assert_eq!(engine.latency_frames(false), 0);
         for f in piece(120) {
             let out = engine.push_live(&f).expect("a pose every frame");
             assert_eq!(out.frames_behind, 0);
-            assert!(out.pixels.joints.iter().all(|[x, y]| (0.0..720.0).contains(x) && (0.0..480.0).contains(y)));
+            assert!(out
+                .pixels
+                .joints
+                .iter()
+                .all(|[x, y]| (0.0..720.0).contains(x) && (0.0..480.0).contains(y)));
             let back = engine.image_plane().to_pixels(&out.normalized);
             assert!((back.joints[4][0] - out.pixels.joints[4][0]).abs() < 1e-3);
         }
@@ -276,11 +382,90 @@ mod tests {
         // at once (the last 2 frames would need poses past the end).
         for i in 0..frames.len() - 2 {
             let future = &frames[i + 1..(i + 32).min(frames.len())];
-            let out = engine.push_anticipated(&frames[i], future).expect("zero latency");
+            let out = engine
+                .push_anticipated(&frames[i], future)
+                .expect("zero latency");
             assert_eq!(out.frames_behind, 0);
-            for (a, b) in out.normalized.to_interleaved().iter().zip(offline[i].to_interleaved()) {
+            for (a, b) in out
+                .normalized
+                .to_interleaved()
+                .iter()
+                .zip(offline[i].to_interleaved())
+            {
                 assert!((a - b).abs() < 1e-5, "frame {i}: {a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn engines_share_the_fast_weights_of_a_model() {
+        let model = Arc::new(PianistModel::new(ModelConfig::default(), &default_device()));
+        let a = fast_net_for(&model).expect("default models run on the fast path");
+        let b = fast_net_for(&model).expect("cached");
+        assert!(Arc::ptr_eq(&a, &b));
+        let engine = LiveEngine::new(Generator::Model(model.clone()), true);
+        assert!(matches!(engine.core, Core::Fast(_)));
+        let other = Arc::new(PianistModel::new(ModelConfig::default(), &default_device()));
+        assert!(!Arc::ptr_eq(&a, &fast_net_for(&other).unwrap()));
+    }
+
+    #[test]
+    fn per_window_batch_norm_falls_back_to_burn_and_matches_offline() {
+        let mut model = PianistModel::new(ModelConfig::default(), &default_device());
+        model.net.batch_norm_per_window = true;
+        let model = Arc::new(model);
+        assert!(fast_net_for(&model).is_none());
+        let frames = piece(40);
+        let offline = generate(&model, &frames, &GenerateOptions::default());
+        let mut engine = LiveEngine::new(Generator::Model(model), true);
+        assert!(matches!(engine.core, Core::Model(_)));
+        let mut compared = 0;
+        for (i, f) in frames.iter().enumerate() {
+            if let Some(out) = engine.push_live(f) {
+                let frame = i - out.frames_behind;
+                let diff = out
+                    .normalized
+                    .to_interleaved()
+                    .iter()
+                    .zip(offline[frame].to_interleaved())
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f32::max);
+                assert!(diff < 1e-5, "frame {frame}: {diff}");
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 40 - 31);
+    }
+
+    #[test]
+    fn live_and_anticipated_steps_do_not_allocate() {
+        use crate::fast::test_support::{counting, random_piece};
+        let model = Arc::new(PianistModel::new(ModelConfig::default(), &default_device()));
+        let frames = random_piece(200, 4);
+        for anticipation in [false, true] {
+            let mut engine = LiveEngine::new(Generator::Model(model.clone()), true);
+            let mut sum = 0.0;
+            let mut run = |engine: &mut LiveEngine, range: std::ops::Range<usize>| {
+                for i in range {
+                    let out = if anticipation {
+                        let future = &frames[i + 1..(i + 32).min(frames.len())];
+                        engine.push_anticipated(&frames[i], future)
+                    } else {
+                        engine.push_live(&frames[i])
+                    };
+                    sum += out.map_or(0.0, |o| o.pixels.joints[4][0]);
+                }
+            };
+            // Warm-up: the window and smoother fill.
+            run(&mut engine, 0..40);
+            let before = counting::count();
+            run(&mut engine, 40..120);
+            engine.reset();
+            engine.set_metric_mode(MetricMode::Off);
+            run(&mut engine, 120..200);
+            let allocations = counting::count() - before;
+            assert_eq!(allocations, 0, "anticipation {anticipation}");
+            assert!(sum.is_finite() && sum != 0.0);
         }
     }
 }

@@ -120,4 +120,45 @@ pub(crate) mod test_support {
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f32::max)
     }
+
+    /// Counts the allocations of the current thread.
+    pub mod counting {
+        use std::alloc::{GlobalAlloc, Layout, System};
+        use std::cell::Cell;
+
+        thread_local! {
+            static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+        }
+
+        /// The system allocator, counting per thread.
+        pub struct Counting;
+
+        // SAFETY: every call forwards to the system allocator unchanged; the counter is a
+        // thread-local `Cell` without destructor, so touching it never allocates or re-enters.
+        #[allow(unsafe_code)]
+        unsafe impl GlobalAlloc for Counting {
+            unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+                let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+                // SAFETY: the caller's contract for `alloc` is passed on as is.
+                unsafe { System.alloc(layout) }
+            }
+            unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+                // SAFETY: the caller's contract for `dealloc` is passed on as is.
+                unsafe { System.dealloc(ptr, layout) }
+            }
+            unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+                let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+                // SAFETY: the caller's contract for `realloc` is passed on as is.
+                unsafe { System.realloc(ptr, layout, new_size) }
+            }
+        }
+
+        #[global_allocator]
+        static GLOBAL: Counting = Counting;
+
+        /// Allocations this thread made so far.
+        pub fn count() -> usize {
+            ALLOCATIONS.with(Cell::get)
+        }
+    }
 }

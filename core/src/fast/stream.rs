@@ -641,7 +641,7 @@ impl FastStream {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fast::test_support::{max_abs_diff, random_model, random_piece};
+    use crate::fast::test_support::{counting, max_abs_diff, random_model, random_piece};
     use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState};
     use crate::model_file::PianistModel;
     use crate::window::{FrameRing, METRIC_LEN, ROLL_LEN};
@@ -807,46 +807,6 @@ mod tests {
                 let diff = max_abs_diff(&fast.step(MetricMode::On), &burn.step());
                 assert!(diff < 1e-5, "live frame {i}: {diff}");
             }
-        }
-    }
-
-    /// Counts the allocations of the current thread.
-    mod counting {
-        use std::alloc::{GlobalAlloc, Layout, System};
-        use std::cell::Cell;
-
-        thread_local! {
-            static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-        }
-
-        pub struct Counting;
-
-        // SAFETY: every call forwards to the system allocator unchanged; the counter is a
-        // thread-local `Cell` without destructor, so touching it never allocates or re-enters.
-        #[allow(unsafe_code)]
-        unsafe impl GlobalAlloc for Counting {
-            unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-                let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-                // SAFETY: the caller's contract for `alloc` is passed on as is.
-                unsafe { System.alloc(layout) }
-            }
-            unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-                // SAFETY: the caller's contract for `dealloc` is passed on as is.
-                unsafe { System.dealloc(ptr, layout) }
-            }
-            unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-                let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-                // SAFETY: the caller's contract for `realloc` is passed on as is.
-                unsafe { System.realloc(ptr, layout, new_size) }
-            }
-        }
-
-        #[global_allocator]
-        static GLOBAL: Counting = Counting;
-
-        /// Allocations this thread made so far.
-        pub fn count() -> usize {
-            ALLOCATIONS.with(Cell::get)
         }
     }
 
