@@ -8,8 +8,8 @@
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{
-    BatchNorm, BatchNormConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig, Lstm,
-    LstmConfig, LstmState,
+    BatchNorm, BatchNormConfig, LeakyRelu, LeakyReluConfig, Linear, LinearConfig, Lstm, LstmConfig,
+    LstmState,
 };
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -97,9 +97,15 @@ impl ModelConfig {
     /// Size of the flattened piano-roll feature map (4560 for the default).
     pub fn roll_flat_len(&self) -> usize {
         let (h, w) = (PITCHES - 4, WINDOW_FRAMES - 4);
-        let (h, w) = (ceil_pool_len(h, self.pool1[0]), ceil_pool_len(w, self.pool1[1]));
+        let (h, w) = (
+            ceil_pool_len(h, self.pool1[0]),
+            ceil_pool_len(w, self.pool1[1]),
+        );
         let (h, w) = (h - 4, w - 4);
-        let (h, w) = (ceil_pool_len(h, self.pool2[0]), ceil_pool_len(w, self.pool2[1]));
+        let (h, w) = (
+            ceil_pool_len(h, self.pool2[0]),
+            ceil_pool_len(w, self.pool2[1]),
+        );
         self.conv2_channels * h * w
     }
 
@@ -110,7 +116,12 @@ impl ModelConfig {
 
     /// Size of the LSTM input.
     pub fn lstm_input(&self) -> usize {
-        self.roll_features + if self.metric_branch { self.metric_features } else { 0 }
+        self.roll_features
+            + if self.metric_branch {
+                self.metric_features
+            } else {
+                0
+            }
     }
 
     /// Checks the sizes make a network.
@@ -127,7 +138,9 @@ impl ModelConfig {
             self.lstm1_hidden,
             self.lstm2_hidden,
         ];
-        if positive.contains(&0) || (self.metric_branch && (self.metric_channels == 0 || self.metric_features == 0)) {
+        if positive.contains(&0)
+            || (self.metric_branch && (self.metric_channels == 0 || self.metric_features == 0))
+        {
             return Err("every layer size must be positive".into());
         }
         if self.roll_channels > 4 || self.pool1.iter().chain(&self.pool2).any(|&p| p > 8) {
@@ -155,11 +168,13 @@ impl ModelConfig {
             bn2: self.batch_norm.then(|| bn(self.conv2_channels)),
             pool2: pool(self.pool2),
             roll_fc: LinearConfig::new(self.roll_flat_len(), self.roll_features).init(device),
-            metric_conv: self.metric_branch.then(|| conv(1, self.metric_channels, [3, 5])),
-            metric_pool: MaxPool2dConfig::new([1, 2]).init(),
-            metric_fc: self
+            metric_conv: self
                 .metric_branch
-                .then(|| LinearConfig::new(self.metric_flat_len(), self.metric_features).init(device)),
+                .then(|| conv(1, self.metric_channels, [3, 5])),
+            metric_pool: MaxPool2dConfig::new([1, 2]).init(),
+            metric_fc: self.metric_branch.then(|| {
+                LinearConfig::new(self.metric_flat_len(), self.metric_features).init(device)
+            }),
             lstm1: lstm(self.lstm_input(), self.lstm1_hidden),
             lstm2: lstm(self.lstm1_hidden, self.lstm2_hidden),
             out: LinearConfig::new(self.lstm2_hidden, POSE_VALUES).init(device),
@@ -277,7 +292,13 @@ impl PianistNet {
         };
         let (h, s1) = self.lstm1.forward(features, s1); // [b, t, 128]
         let (h, s2) = self.lstm2.forward(h, s2); // [b, t, 50]
-        (self.out.forward(h), NetState { lstm1: s1, lstm2: s2 }) // [b, t, 16]
+        (
+            self.out.forward(h),
+            NetState {
+                lstm1: s1,
+                lstm2: s2,
+            },
+        ) // [b, t, 16]
     }
 
     /// Sequence path: `batch` sequences of `time` frames, windows in (batch, time) order.
@@ -303,6 +324,10 @@ impl PianistNet {
     /// features are then gathered by pooling phase. Equal to [`Self::forward_sequence`] on the
     /// same windows in eval mode (in train mode BatchNorm's batch statistics cover the strip).
     ///
+    /// When a time pool does not tile a window ([`Self::strips_tile_windows`] is false) the
+    /// windows' last pooled columns are partial, which pooled strip columns cannot express:
+    /// the windows are then cut from the strips and run on [`Self::forward_sequence`].
+    ///
     /// `roll`: `[batch, roll_channels, 128, time + 59]`, `metric`: `[batch, 1, 3, time + 59]`
     /// -> `[batch, time, 16]` and the final state.
     pub fn forward_strips(
@@ -313,15 +338,30 @@ impl PianistNet {
         state: Option<NetState>,
     ) -> (Tensor<3>, NetState) {
         let [batch, ..] = roll.dims();
+        if !self.strips_tile_windows() {
+            let windows = |strips: Tensor<4>| -> Tensor<4> {
+                let [b, c, h, _] = strips.dims();
+                let per_frame: Vec<Tensor<4>> = (0..time)
+                    .map(|k| strips.clone().narrow(3, k, WINDOW_FRAMES))
+                    .collect();
+                let stacked: Tensor<5> = Tensor::stack(per_frame, 1); // [b, t, c, h, 60]
+                stacked.reshape([b * time, c, h, WINDOW_FRAMES])
+            };
+            return self.forward_sequence(windows(roll), windows(metric), batch, state);
+        }
         let x = self.conv1.forward(roll); // [b, 10, 124, time + 55]
-        let x = self.activation.forward(self.normalize(self.bn1.as_ref(), x));
+        let x = self
+            .activation
+            .forward(self.normalize(self.bn1.as_ref(), x));
         // Window k pools time columns from k: phase k % 2 of the strip.
         let [pt1, pt2] = [self.pool1.kernel_size[1], self.pool2.kernel_size[1]];
         let mut second = Vec::new(); // [phase1][phase2] -> [b, 20, 19, cols]
         for p in 0..pt1 {
             let pooled = self.pool1.forward(x.clone().narrow(3, p, x.dims()[3] - p)); // [b, 10, 42, _]
             let y = self.conv2.forward(pooled); // [b, 20, 38, _]
-            let y = self.activation.forward(self.normalize(self.bn2.as_ref(), y));
+            let y = self
+                .activation
+                .forward(self.normalize(self.bn2.as_ref(), y));
             let phases: Vec<Tensor<4>> = (0..pt2)
                 .map(|q| self.pool2.forward(y.clone().narrow(3, q, y.dims()[3] - q)))
                 .collect();
@@ -336,16 +376,28 @@ impl PianistNet {
             })
             .collect();
         let maps: Tensor<5> = Tensor::stack(per_frame, 1); // [b, t, 20, 19, 12]
-        let flat: Tensor<2> = maps.flatten::<3>(2, 4).reshape([batch * time, self.roll_fc.weight.dims()[0]]);
+        let flat: Tensor<2> = maps
+            .flatten::<3>(2, 4)
+            .reshape([batch * time, self.roll_fc.weight.dims()[0]]);
         let roll_feature = self.activation.forward(self.roll_fc.forward(flat)); // [b * t, 50]
         let features = match (&self.metric_conv, &self.metric_fc) {
             (Some(conv), Some(fc)) => {
                 let c = self.activation.forward(conv.forward(metric)); // [b, 5, 1, time + 55]
                 let cols = c.dims()[3];
-                let phases: Vec<Tensor<4>> = (0..2).map(|p| self.metric_pool.forward(c.clone().narrow(3, p, cols - p))).collect();
-                let per_frame: Vec<Tensor<4>> = (0..time).map(|k| phases[k % 2].clone().narrow(3, k / 2, (WINDOW_FRAMES - 4) / 2)).collect();
+                let phases: Vec<Tensor<4>> = (0..2)
+                    .map(|p| self.metric_pool.forward(c.clone().narrow(3, p, cols - p)))
+                    .collect();
+                let per_frame: Vec<Tensor<4>> = (0..time)
+                    .map(|k| {
+                        phases[k % 2]
+                            .clone()
+                            .narrow(3, k / 2, (WINDOW_FRAMES - 4) / 2)
+                    })
+                    .collect();
                 let maps: Tensor<5> = Tensor::stack(per_frame, 1); // [b, t, 5, 1, 28]
-                let flat: Tensor<2> = maps.flatten::<3>(2, 4).reshape([batch * time, fc.weight.dims()[0]]);
+                let flat: Tensor<2> = maps
+                    .flatten::<3>(2, 4)
+                    .reshape([batch * time, fc.weight.dims()[0]]);
                 let c = self.activation.forward(fc.forward(flat)); // [b * t, 10]
                 Tensor::cat(vec![roll_feature, c], 1)
             }
@@ -353,6 +405,15 @@ impl PianistNet {
         };
         let f = features.dims()[1];
         self.recurrent(features.reshape([batch, time, f]), state)
+    }
+
+    /// Whether both time pools tile a window's columns exactly (no partial last column), so
+    /// that every pooled column of a window is a pooled column of the strip: what
+    /// [`Self::forward_strips`] needs to gather windows from strips (true for the default).
+    pub fn strips_tile_windows(&self) -> bool {
+        let [pt1, pt2] = [self.pool1.kernel_size[1], self.pool2.kernel_size[1]];
+        let conv1_cols = WINDOW_FRAMES - 4;
+        conv1_cols % pt1 == 0 && (conv1_cols / pt1 - 4) % pt2 == 0
     }
 
     /// Time columns of one window's final pooled map (12 for the default).
@@ -363,7 +424,12 @@ impl PianistNet {
 
     /// Streaming step: one window, batch 1. `roll`: `[1, c, 128, 60]`, `metric`: `[1, 1, 3, 60]`
     /// -> `[1, 16]` and the state for the next frame.
-    pub fn step(&self, roll: Tensor<4>, metric: Tensor<4>, state: Option<NetState>) -> (Tensor<2>, NetState) {
+    pub fn step(
+        &self,
+        roll: Tensor<4>,
+        metric: Tensor<4>,
+        state: Option<NetState>,
+    ) -> (Tensor<2>, NetState) {
         let (out, state) = self.forward_sequence(roll, metric, 1, state);
         (out.reshape([1, POSE_VALUES]), state)
     }
@@ -371,17 +437,26 @@ impl PianistNet {
 
 /// Shape helper: a host buffer of windows as a `[n, c, 128, 60]` tensor.
 pub fn roll_tensor(data: Vec<f32>, n: usize, channels: usize, device: &Device) -> Tensor<4> {
-    Tensor::from_data(TensorData::new(data, [n, channels, PITCHES, WINDOW_FRAMES]), device)
+    Tensor::from_data(
+        TensorData::new(data, [n, channels, PITCHES, WINDOW_FRAMES]),
+        device,
+    )
 }
 
 /// Shape helper: a host buffer of metric windows as a `[n, 1, 3, 60]` tensor.
 pub fn metric_tensor(data: Vec<f32>, n: usize, device: &Device) -> Tensor<4> {
-    Tensor::from_data(TensorData::new(data, [n, 1, METRIC_ROWS, WINDOW_FRAMES]), device)
+    Tensor::from_data(
+        TensorData::new(data, [n, 1, METRIC_ROWS, WINDOW_FRAMES]),
+        device,
+    )
 }
 
 /// A tensor's values on the host.
 pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default()
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default()
 }
 
 #[cfg(test)]
@@ -392,11 +467,17 @@ mod tests {
     fn random_windows(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
         let mut s = seed;
         let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
-        let roll = (0..n * ROLL_LEN).map(|_| (next() < 0.05) as u8 as f32).collect();
-        let metric = (0..n * METRIC_LEN).map(|_| (next() < 0.3) as u8 as f32).collect();
+        let roll = (0..n * ROLL_LEN)
+            .map(|_| (next() < 0.05) as u8 as f32)
+            .collect();
+        let metric = (0..n * METRIC_LEN)
+            .map(|_| (next() < 0.3) as u8 as f32)
+            .collect();
         (roll, metric)
     }
 
@@ -407,8 +488,18 @@ mod tests {
         assert_eq!(c.metric_flat_len(), 140);
         assert_eq!(c.lstm_input(), 60);
         assert!(c.validate().is_ok());
-        assert!(ModelConfig { pool1: [3, 16], ..c.clone() }.validate().is_err());
-        assert!(ModelConfig { lstm1_hidden: 0, ..c }.validate().is_err());
+        assert!(ModelConfig {
+            pool1: [3, 16],
+            ..c.clone()
+        }
+        .validate()
+        .is_err());
+        assert!(ModelConfig {
+            lstm1_hidden: 0,
+            ..c
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]
@@ -428,11 +519,18 @@ mod tests {
         for i in 0..t {
             let r = roll[i * ROLL_LEN..(i + 1) * ROLL_LEN].to_vec();
             let m = metric[i * METRIC_LEN..(i + 1) * METRIC_LEN].to_vec();
-            let (out, s) = net.step(roll_tensor(r, 1, 1, &device), metric_tensor(m, 1, &device), state);
+            let (out, s) = net.step(
+                roll_tensor(r, 1, 1, &device),
+                metric_tensor(m, 1, &device),
+                state,
+            );
             state = Some(s);
             for (k, v) in to_vec(out).iter().enumerate() {
                 let expected = seq[i * POSE_VALUES + k];
-                assert!((v - expected).abs() < 1e-5, "frame {i} value {k}: {v} vs {expected}");
+                assert!(
+                    (v - expected).abs() < 1e-5,
+                    "frame {i} value {k}: {v} vs {expected}"
+                );
             }
         }
     }
@@ -442,28 +540,69 @@ mod tests {
         use crate::frames::FrameInput;
         use crate::window::{piece_strip, piece_window, strip_columns, MetricMode};
         let device = default_device();
-        for config in [ModelConfig::default(), ModelConfig { metric_branch: false, ..Default::default() }] {
+        for config in [
+            ModelConfig::default(),
+            ModelConfig {
+                metric_branch: false,
+                ..Default::default()
+            },
+            // Time pools that leave partial last columns (56 columns in threes; 56 / 8 - 4 = 3
+            // columns in fours): the window path stands in.
+            ModelConfig {
+                conv1_channels: 4,
+                conv2_channels: 6,
+                pool1: [2, 3],
+                pool2: [3, 2],
+                ..Default::default()
+            },
+            ModelConfig {
+                conv1_channels: 3,
+                conv2_channels: 5,
+                pool1: [4, 8],
+                pool2: [2, 4],
+                ..Default::default()
+            },
+        ] {
             let net = config.init(&device);
+            let tiles = config.pool1[1] == 2 && config.pool2[1] == 2;
+            assert_eq!(net.strips_tile_windows(), tiles, "{config:?}");
             let frames: Vec<FrameInput> = (0..40)
                 .map(|i| {
                     let mut f = FrameInput::default();
                     f.keys_down.insert((30 + i * 7 % 60) as u8);
-                    f.metric = if i % 4 == 0 { crate::metric::MetricClass::Beat } else { crate::metric::MetricClass::NoBeat };
+                    f.metric = if i % 4 == 0 {
+                        crate::metric::MetricClass::Beat
+                    } else {
+                        crate::metric::MetricClass::NoBeat
+                    };
                     f
                 })
                 .collect();
             let (t, first) = (9, 13);
             let width = strip_columns(t);
-            let (mut roll, mut metric) = (vec![0.0; PITCHES * width], vec![0.0; METRIC_ROWS * width]);
+            let (mut roll, mut metric) =
+                (vec![0.0; PITCHES * width], vec![0.0; METRIC_ROWS * width]);
             piece_strip(&frames, first, t, MetricMode::On, 1, &mut roll, &mut metric);
             let roll_t = Tensor::from_data(TensorData::new(roll, [1, 1, PITCHES, width]), &device);
-            let metric_t = Tensor::from_data(TensorData::new(metric, [1, 1, METRIC_ROWS, width]), &device);
+            let metric_t =
+                Tensor::from_data(TensorData::new(metric, [1, 1, METRIC_ROWS, width]), &device);
             let (strip_out, _) = net.forward_strips(roll_t, metric_t, t, None);
             let (mut w, mut wm) = (vec![0.0; t * ROLL_LEN], vec![0.0; t * METRIC_LEN]);
             for k in 0..t {
-                piece_window(&frames, first + k, MetricMode::On, &mut w[k * ROLL_LEN..(k + 1) * ROLL_LEN], &mut wm[k * METRIC_LEN..(k + 1) * METRIC_LEN]);
+                piece_window(
+                    &frames,
+                    first + k,
+                    MetricMode::On,
+                    &mut w[k * ROLL_LEN..(k + 1) * ROLL_LEN],
+                    &mut wm[k * METRIC_LEN..(k + 1) * METRIC_LEN],
+                );
             }
-            let (window_out, _) = net.forward_sequence(roll_tensor(w, t, 1, &device), metric_tensor(wm, t, &device), 1, None);
+            let (window_out, _) = net.forward_sequence(
+                roll_tensor(w, t, 1, &device),
+                metric_tensor(wm, t, &device),
+                1,
+                None,
+            );
             let (a, b) = (to_vec(strip_out), to_vec(window_out));
             assert_eq!(a.len(), b.len());
             for (x, y) in a.iter().zip(&b) {
@@ -475,10 +614,16 @@ mod tests {
     #[test]
     fn metric_branch_off_feeds_only_the_roll() {
         let device = default_device();
-        let config = ModelConfig { metric_branch: false, ..Default::default() };
+        let config = ModelConfig {
+            metric_branch: false,
+            ..Default::default()
+        };
         let net = config.init(&device);
         let (roll, metric) = random_windows(3, 1);
-        let f = net.features(roll_tensor(roll, 3, 1, &device), metric_tensor(metric, 3, &device));
+        let f = net.features(
+            roll_tensor(roll, 3, 1, &device),
+            metric_tensor(metric, 3, &device),
+        );
         assert_eq!(f.dims(), [3, 50]);
     }
 }
