@@ -1,5 +1,6 @@
 //! Offline generation: a whole piece's frames in, one pose per frame out.
 
+use crate::fast::{generate_raw_threads, FastNet};
 use crate::frames::FrameInput;
 use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
 use crate::model_file::PianistModel;
@@ -8,8 +9,8 @@ use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
 use burn::prelude::{Tensor, TensorData};
 
 use crate::window::{
-    piece_strip, piece_window_channels, strip_columns, MetricMode, METRIC_LEN, METRIC_ROWS, PAST_FRAMES, PITCHES, ROLL_LEN,
-    WINDOW_FRAMES,
+    piece_strip, piece_window_channels, strip_columns, MetricMode, METRIC_LEN, METRIC_ROWS,
+    PAST_FRAMES, PITCHES, ROLL_LEN, WINDOW_FRAMES,
 };
 
 /// Frames the authors' script leaves out at each end of a piece (windows must fit inside).
@@ -27,8 +28,11 @@ pub struct GenerateOptions {
     /// Reproduce the authors' script: only frames 30..n-30 run (from a zero state), the 7-frame
     /// zero-padded smoothing, and zero (normalized) poses in the margins.
     pub compat_2019: bool,
-    /// Windows per batched pass (memory bound; results do not depend on it).
+    /// Windows per batched pass of the burn path (memory bound; results do not depend on it).
     pub chunk_frames: usize,
+    /// Threads of the fast path's convolutions; 0 = every available core (results do not
+    /// depend on it).
+    pub threads: usize,
 }
 
 impl Default for GenerateOptions {
@@ -38,13 +42,52 @@ impl Default for GenerateOptions {
             smooth: true,
             compat_2019: false,
             chunk_frames: 128,
+            threads: 0,
         }
     }
 }
 
 /// The network's raw output for frames `range` of a piece, the LSTM starting from zero at
 /// `range.start`; normalized coordinates.
-pub fn run_model(model: &PianistModel, frames: &[FrameInput], range: std::ops::Range<usize>, options: &GenerateOptions) -> Vec<Pose> {
+///
+/// Runs on the fast path ([`crate::fast::generate_raw`]) when it supports the model, else on
+/// burn ([`run_model_burn`]); both give the same numbers to 1e-5 on the models this project
+/// trains. `compat_2019` stays on burn.
+///
+/// NOTE: why compat mode stays on burn. On the authors' model (larger weights) the fast path's
+/// per-frame features differ from burn's by up to 2.5e-5 (float summation order; burn's is
+/// evidently closer to Chainer's). The LSTM amplifies that after long silent stretches to
+/// 1.3e-4 against the authors' outputs (song_wo_words, frame 268) where burn stays near 1e-5,
+/// and compat mode exists to reproduce those outputs.
+pub fn run_model(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    range: std::ops::Range<usize>,
+    options: &GenerateOptions,
+) -> Vec<Pose> {
+    if options.compat_2019 {
+        return run_model_burn(model, frames, range, options);
+    }
+    match FastNet::from_model(model) {
+        Ok(net) => {
+            let threads = match options.threads {
+                0 => std::thread::available_parallelism().map_or(1, usize::from),
+                n => n,
+            };
+            generate_raw_threads(&net, frames, range, options.metric, threads)
+        }
+        Err(_) => run_model_burn(model, frames, range, options),
+    }
+}
+
+/// [`run_model`] on burn for every model: each window on its own when BatchNorm uses
+/// per-window statistics, else strips of `chunk_frames` windows.
+pub fn run_model_burn(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    range: std::ops::Range<usize>,
+    options: &GenerateOptions,
+) -> Vec<Pose> {
     let device = default_device();
     let channels = model.header.config.roll_channels;
     let chunk = options.chunk_frames.max(1);
@@ -59,16 +102,40 @@ pub fn run_model(model: &PianistModel, frames: &[FrameInput], range: std::ops::R
             let mut metric = vec![0.0f32; n * METRIC_LEN];
             for i in 0..n {
                 let r = &mut roll[i * ROLL_LEN * channels..(i + 1) * ROLL_LEN * channels];
-                piece_window_channels(frames, start + i, options.metric, channels, r, &mut metric[i * METRIC_LEN..(i + 1) * METRIC_LEN]);
+                piece_window_channels(
+                    frames,
+                    start + i,
+                    options.metric,
+                    channels,
+                    r,
+                    &mut metric[i * METRIC_LEN..(i + 1) * METRIC_LEN],
+                );
             }
-            model.net.forward_sequence(roll_tensor(roll, n, channels, &device), metric_tensor(metric, n, &device), 1, state)
+            model.net.forward_sequence(
+                roll_tensor(roll, n, channels, &device),
+                metric_tensor(metric, n, &device),
+                1,
+                state,
+            )
         } else {
             let width = strip_columns(n);
             let mut roll = vec![0.0f32; channels * PITCHES * width];
             let mut metric = vec![0.0f32; METRIC_ROWS * width];
-            piece_strip(frames, start, n, options.metric, channels, &mut roll, &mut metric);
-            let roll = Tensor::from_data(TensorData::new(roll, [1, channels, PITCHES, width]), &device);
-            let metric = Tensor::from_data(TensorData::new(metric, [1, 1, METRIC_ROWS, width]), &device);
+            piece_strip(
+                frames,
+                start,
+                n,
+                options.metric,
+                channels,
+                &mut roll,
+                &mut metric,
+            );
+            let roll = Tensor::from_data(
+                TensorData::new(roll, [1, channels, PITCHES, width]),
+                &device,
+            );
+            let metric =
+                Tensor::from_data(TensorData::new(metric, [1, 1, METRIC_ROWS, width]), &device);
             model.net.forward_strips(roll, metric, n, state)
         };
         state = Some(s);
@@ -80,11 +147,19 @@ pub fn run_model(model: &PianistModel, frames: &[FrameInput], range: std::ops::R
 }
 
 /// Normalized poses for every frame of a piece.
-pub fn generate(model: &PianistModel, frames: &[FrameInput], options: &GenerateOptions) -> Vec<Pose> {
+pub fn generate(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    options: &GenerateOptions,
+) -> Vec<Pose> {
     let n = frames.len();
     if !options.compat_2019 {
         let raw = run_model(model, frames, 0..n, options);
-        return if options.smooth { smooth_offline(&raw, DEFAULT_HALF_WIDTH) } else { raw };
+        return if options.smooth {
+            smooth_offline(&raw, DEFAULT_HALF_WIDTH)
+        } else {
+            raw
+        };
     }
     let mut poses = vec![Pose::default(); n];
     if n < WINDOW_FRAMES {
@@ -92,7 +167,11 @@ pub fn generate(model: &PianistModel, frames: &[FrameInput], options: &GenerateO
     }
     let inner = COMPAT_2019_MARGIN..n - COMPAT_2019_MARGIN;
     let raw = run_model(model, frames, inner.clone(), options);
-    let raw = if options.smooth { smooth_zero_padded(&raw, COMPAT_2019_SMOOTH_HALF_WIDTH) } else { raw };
+    let raw = if options.smooth {
+        smooth_zero_padded(&raw, COMPAT_2019_SMOOTH_HALF_WIDTH)
+    } else {
+        raw
+    };
     poses[inner].copy_from_slice(&raw);
     poses
 }
@@ -127,23 +206,74 @@ mod tests {
         for (i, f) in frames.iter_mut().enumerate() {
             f.keys_down.insert(40 + (i % 30) as u8);
         }
-        let a = generate(&model, &frames, &GenerateOptions { chunk_frames: 7, smooth: false, ..Default::default() });
-        let b = generate(&model, &frames, &GenerateOptions { chunk_frames: 64, smooth: false, ..Default::default() });
+        let a = generate(
+            &model,
+            &frames,
+            &GenerateOptions {
+                chunk_frames: 7,
+                smooth: false,
+                ..Default::default()
+            },
+        );
+        let b = generate(
+            &model,
+            &frames,
+            &GenerateOptions {
+                chunk_frames: 64,
+                smooth: false,
+                ..Default::default()
+            },
+        );
         assert_eq!(a.len(), 70);
         for (x, y) in a.iter().zip(&b) {
             for (u, v) in x.to_interleaved().iter().zip(y.to_interleaved()) {
                 assert!((u - v).abs() < 1e-5);
             }
         }
-        let compat = generate(&model, &frames, &GenerateOptions { compat_2019: true, ..Default::default() });
+        let compat = generate(
+            &model,
+            &frames,
+            &GenerateOptions {
+                compat_2019: true,
+                ..Default::default()
+            },
+        );
         assert_eq!(compat[0], Pose::default());
         assert_eq!(compat[69], Pose::default());
         assert_ne!(compat[35], Pose::default());
     }
 
     #[test]
+    fn fast_path_equals_burn_and_per_window_batch_norm_falls_back() {
+        let mut model = crate::fast::test_support::random_model(ModelConfig::default());
+        let frames = crate::fast::test_support::random_piece(90, 2);
+        let options = GenerateOptions {
+            chunk_frames: 32,
+            ..Default::default()
+        };
+        for range in [0..90, 30..60] {
+            let fast = run_model(&model, &frames, range.clone(), &options);
+            let burn = run_model_burn(&model, &frames, range.clone(), &options);
+            assert_eq!(fast.len(), range.len());
+            for (x, y) in fast.iter().zip(&burn) {
+                for (u, v) in x.to_interleaved().iter().zip(y.to_interleaved()) {
+                    assert!((u - v).abs() < 1e-5, "{range:?}: {u} vs {v}");
+                }
+            }
+        }
+        // The fast path refuses per-window statistics; run_model is then burn's window path.
+        model.net.batch_norm_per_window = true;
+        assert!(FastNet::from_model(&model).is_err());
+        let a = run_model(&model, &frames, 0..40, &options);
+        let b = run_model_burn(&model, &frames, 0..40, &options);
+        assert_eq!(a, b);
+    }
+
+    #[test]
     fn zero_padded_smoothing_matches_numpy_same() {
-        let poses: Vec<Pose> = (0..5).map(|i| Pose::from_interleaved(&[i as f32 + 1.0; 16])).collect();
+        let poses: Vec<Pose> = (0..5)
+            .map(|i| Pose::from_interleaved(&[i as f32 + 1.0; 16]))
+            .collect();
         let s = smooth_zero_padded(&poses, 1);
         // convolve([1,2,3,4,5], [1/3]*3, 'same') = [1, 2, 3, 4, 3]
         let got: Vec<f32> = s.iter().map(|p| p.joints[0][0]).collect();

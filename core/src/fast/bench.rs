@@ -202,7 +202,7 @@ pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
             ..Default::default()
         };
         let started = Instant::now();
-        let poses = crate::generate::run_model(&model, &piece[..n], 0..n, &options);
+        let poses = crate::generate::run_model_burn(&model, &piece[..n], 0..n, &options);
         sink += poses.last().map_or(0.0, |p| p.joints[0][0]);
         result["burn_offline_frames_per_s"] = json!(n as f64 / started.elapsed().as_secs_f64());
     }

@@ -392,7 +392,7 @@ pub fn generate_raw_threads(
 mod tests {
     use super::*;
     use crate::fast::test_support::{max_abs_diff, random_model, random_piece};
-    use crate::generate::{run_model, GenerateOptions};
+    use crate::generate::{run_model_burn, GenerateOptions};
     use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
     use crate::model_file::PianistModel;
     use crate::window::{piece_window_channels, METRIC_LEN, ROLL_LEN};
@@ -459,11 +459,11 @@ mod tests {
                 };
                 let diff = max_abs_diff(
                     &got,
-                    &flat(&run_model(&model, &piece, range.clone(), &options)),
+                    &flat(&run_model_burn(&model, &piece, range.clone(), &options)),
                 );
                 assert!(
                     diff < 1e-5,
-                    "{config:?} {range:?}: max abs diff {diff} to run_model"
+                    "{config:?} {range:?}: max abs diff {diff} to run_model_burn"
                 );
             }
         }
@@ -491,9 +491,8 @@ mod tests {
             ..Default::default()
         };
         assert_equals_burn(two_channels, 70, &[0..70, 10..60], MetricMode::On, true);
-        // NOTE: with ceil-mode partial pool columns (time pools 3 and 2 here) `run_model`'s strip
-        // path (`PianistNet::forward_strips`) pools whole strip columns where a window's last
-        // column is partial, and differs from the window path by ~1e-3; compare with the latter.
+        // Ceil-mode partial pool columns (time pools 3 and 2 here): `forward_strips` falls back
+        // to the window path for them.
         let partial = ModelConfig {
             conv1_channels: 4,
             conv2_channels: 6,
@@ -501,7 +500,7 @@ mod tests {
             pool2: [3, 2],
             ..Default::default()
         };
-        assert_equals_burn(partial, 64, &[0..64, 3..50], MetricMode::Off, false);
+        assert_equals_burn(partial, 64, &[0..64, 3..50], MetricMode::Off, true);
     }
 
     #[test]
