@@ -157,6 +157,10 @@ enum Command {
         /// Timed burn training steps of 16 chunks of 64 frames.
         #[arg(long, default_value_t = 2)]
         train_steps: usize,
+        /// The MIDI file of `peak_rss_mb` (this executable's `generate` run on it); default:
+        /// the longest reference piece in ../shared/data, skipped when missing.
+        #[arg(long)]
+        rss_midi: Option<PathBuf>,
     },
     /// Convert the authors' Chainer model.npz into a model file.
     ImportChainer {
@@ -344,8 +348,16 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => run_train(args),
         Command::Eval(args) => run_eval(args),
         Command::Demo { out_dir } => run_demo(&out_dir),
-        Command::Bench { stream_steps, train_steps } => {
-            let options = pianist_core::fast::bench::BenchOptions { stream_steps, train_steps, ..Default::default() };
+        Command::Bench { stream_steps, train_steps, rss_midi } => {
+            let midi = rss_midi.unwrap_or_else(pianist_core::fast::bench::default_rss_midi);
+            let rss_generate = if midi.exists() {
+                Some((std::env::current_exe()?, midi))
+            } else {
+                eprintln!("{}: not found; peak_rss_mb skipped", midi.display());
+                None
+            };
+            let options =
+                pianist_core::fast::bench::BenchOptions { stream_steps, train_steps, rss_generate, ..Default::default() };
             println!("{}", pianist_core::fast::bench::run_bench(&options));
             Ok(())
         }

@@ -4,7 +4,15 @@
 //! Inputs follow torch_ref: the default network with random weights, piano rolls with 5 % of
 //! the cells set (random frames with 6 or 7 keys down), a 5400-frame (3-minute) piece offline,
 //! 16 chunks of 64 frames for training (burn, as `train::train` runs it). Times are wall clock.
+//!
+//! NOTE: training runs on one thread without a thread pool. burn-flex 0.22.1 parallelizes
+//! only behind its optional `rayon` feature (gemm's `Parallelism::Rayon` for large products,
+//! `par_iter` in pooling and reductions), which burn's `flex` feature does not enable
+//! (burn-flex has no rayon dependency in Cargo.lock), and burn-ndarray's matrixmultiply has no
+//! threading either. `train_cpu_per_wall` (process CPU time over wall time while training, ~1
+//! on one thread) checks this on every run.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -41,6 +49,21 @@ pub struct BenchOptions {
     pub train_steps: usize,
     /// Seed of the random piece.
     pub seed: u64,
+    /// `peak_rss_mb`: the `pianist` executable to run `generate` with, and the MIDI file
+    /// (`None` skips the measurement).
+    pub rss_generate: Option<(PathBuf, PathBuf)>,
+}
+
+/// The longest reference piece, relative to the shared data directory: the longest ASAP
+/// performance (Liszt's Sonata, Dvorkine03: 31 minutes, about 56,000 frames); the
+/// authors' four 2019 examples are all shorter.
+pub const LONGEST_REFERENCE_PIECE: &str = "asap/Liszt/Sonata/Dvorkine03.mid";
+
+/// Where [`LONGEST_REFERENCE_PIECE`] is in a checkout beside the shared data (`../shared`).
+pub fn default_rss_midi() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data")
+        .join(LONGEST_REFERENCE_PIECE)
 }
 
 impl Default for BenchOptions {
@@ -54,6 +77,7 @@ impl Default for BenchOptions {
             burn_offline_frames: 256,
             train_steps: 2,
             seed: 1,
+            rss_generate: None,
         }
     }
 }
@@ -91,8 +115,9 @@ fn median(mut values: Vec<f64>) -> f64 {
 /// Runs the benchmark and returns its JSON object: `stream_step_us`,
 /// `stream_anticipation_step_us` (the score agrees with the performance),
 /// `stream_anticipation_diverging_step_us` (it never does), `offline_frames_per_s`, `offline_frames_per_s_all_threads`,
-/// `train_frames_per_s`, `burn_stream_step_us`, `burn_offline_frames_per_s` and the context
-/// (`threads`, `threads_all`, `params`).
+/// `train_frames_per_s` (with `train_cpu_per_wall`), `burn_stream_step_us`,
+/// `burn_offline_frames_per_s`, `peak_rss_mb` (with `peak_rss_midi` and `peak_rss_frames`, when
+/// [`BenchOptions::rss_generate`] is set) and the context (`threads`, `threads_all`, `params`).
 pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
     let device = default_device();
     let model = PianistModel::new(ModelConfig::default(), &device);
@@ -209,7 +234,26 @@ pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
 
     // Training stays on burn: forward, backward and Adam on 16 chunks of 64 frames.
     if options.train_steps > 0 {
+        let (wall, cpu) = (Instant::now(), rusage::cpu_seconds(rusage::SELF));
         result["train_frames_per_s"] = json!(train_frames_per_s(&piece, options.train_steps));
+        if let (Some(before), Some(after)) = (cpu, rusage::cpu_seconds(rusage::SELF)) {
+            result["train_cpu_per_wall"] = json!((after - before) / wall.elapsed().as_secs_f64());
+        }
+    }
+
+    // Memory: `pianist generate` on a long piece, as a child process.
+    if let Some((exe, midi)) = &options.rss_generate {
+        result["peak_rss_midi"] = json!(midi.display().to_string());
+        match generate_peak_rss_mb(exe, midi) {
+            Ok((mb, frames)) => {
+                result["peak_rss_mb"] = json!(mb);
+                result["peak_rss_frames"] = json!(frames);
+            }
+            Err(why) => {
+                eprintln!("peak_rss_mb: {why}");
+                result["peak_rss_mb"] = serde_json::Value::Null;
+            }
+        }
     }
     std::hint::black_box(sink);
     result
@@ -272,4 +316,98 @@ fn train_frames_per_s(piece: &[FrameInput], steps: usize) -> f64 {
         }
     }
     (steps * n) as f64 / elapsed
+}
+
+/// Peak resident memory in MB (2^20 bytes) of `exe generate midi --out <temp>.json`, and the
+/// piece's frame count. The child is the only process this benchmark waits for, so the
+/// children's peak from `getrusage(RUSAGE_CHILDREN)` is its own.
+pub fn generate_peak_rss_mb(exe: &Path, midi: &Path) -> Result<(f64, usize), String> {
+    let frames = crate::piece::load_piece(midi, &Default::default())
+        .map_err(|e| e.to_string())?
+        .frames
+        .len();
+    let dir = tempfile::tempdir().map_err(|e| format!("temporary directory: {e}"))?;
+    let output = std::process::Command::new(exe)
+        .arg("generate")
+        .arg(midi)
+        .arg("--out")
+        .arg(dir.path().join("motion.json"))
+        .stdin(std::process::Stdio::null())
+        .output()
+        .map_err(|e| format!("{}: cannot run: {e}", exe.display()))?;
+    if !output.status.success() {
+        return Err(format!(
+            "{} generate {} failed: {}",
+            exe.display(),
+            midi.display(),
+            String::from_utf8_lossy(&output.stderr).trim()
+        ));
+    }
+    let kb = rusage::max_rss_kb(rusage::CHILDREN)
+        .ok_or("getrusage is not available on this platform")?;
+    Ok((kb as f64 / 1024.0, frames))
+}
+
+/// `getrusage(2)` through the C library std links anyway (the crate has no libc dependency).
+mod rusage {
+    /// `RUSAGE_SELF`: the calling process.
+    pub const SELF: i32 = 0;
+    /// `RUSAGE_CHILDREN`: the waited-for children (`ru_maxrss`: the largest one's peak).
+    pub const CHILDREN: i32 = -1;
+
+    #[cfg(target_os = "linux")]
+    #[repr(C)]
+    #[derive(Default)]
+    struct Rusage {
+        /// `ru_utime` and `ru_stime` as `timeval`s: seconds and microseconds each.
+        times: [libc_long; 4],
+        /// `ru_maxrss` (KB on Linux) and the 13 counters after it.
+        counters: [libc_long; 14],
+    }
+
+    #[cfg(target_os = "linux")]
+    #[allow(non_camel_case_types)]
+    type libc_long = std::ffi::c_long;
+
+    #[cfg(target_os = "linux")]
+    extern "C" {
+        fn getrusage(who: i32, usage: *mut Rusage) -> i32;
+    }
+
+    #[cfg(target_os = "linux")]
+    fn get(who: i32) -> Option<Rusage> {
+        let mut usage = Rusage::default();
+        // SAFETY: `Rusage` has the layout of Linux's `struct rusage` (two `timeval`s of two
+        // longs, then 14 longs) and lives for the call; getrusage only writes into it.
+        #[allow(unsafe_code)]
+        let rc = unsafe { getrusage(who, &mut usage) };
+        (rc == 0).then_some(usage)
+    }
+
+    /// Peak resident set in KB.
+    #[cfg(target_os = "linux")]
+    pub fn max_rss_kb(who: i32) -> Option<u64> {
+        get(who).map(|u| u.counters[0] as u64)
+    }
+
+    /// User plus system CPU seconds.
+    #[cfg(target_os = "linux")]
+    pub fn cpu_seconds(who: i32) -> Option<f64> {
+        get(who).map(|u| {
+            let t = u.times.map(|v| v as f64);
+            t[0] + t[1] * 1e-6 + t[2] + t[3] * 1e-6
+        })
+    }
+
+    /// Peak resident set in KB (not measured off Linux).
+    #[cfg(not(target_os = "linux"))]
+    pub fn max_rss_kb(_who: i32) -> Option<u64> {
+        None
+    }
+
+    /// User plus system CPU seconds (not measured off Linux).
+    #[cfg(not(target_os = "linux"))]
+    pub fn cpu_seconds(_who: i32) -> Option<f64> {
+        None
+    }
 }
