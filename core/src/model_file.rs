@@ -101,16 +101,20 @@ impl PianistModel {
         }
     }
 
-    /// The model embedded in the binary.
-    pub fn embedded_default() -> Self {
+    /// The model embedded in the binary, for callers that must not panic (the plugin).
+    pub fn try_embedded_default() -> Result<Self, ModelError> {
         Self::from_bytes(EMBEDDED_DEFAULT, "embedded default model")
-            .expect("the embedded model is checked by a unit test")
+    }
+
+    /// The model embedded in the binary; it always decodes (a unit test checks it).
+    pub fn embedded_default() -> Self {
+        Self::try_embedded_default().expect("the embedded model is checked by a unit test")
     }
 
     /// Loads a model from a spec: `embedded`, a model file path, or `chainer:PATH`.
     pub fn load_spec(spec: &str) -> Result<Self, ModelError> {
         if spec == "embedded" || spec == "default" {
-            return Ok(Self::embedded_default());
+            return Self::try_embedded_default();
         }
         if let Some(path) = spec.strip_prefix("chainer:") {
             return crate::chainer::load_chainer_npz(Path::new(path));

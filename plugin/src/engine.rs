@@ -95,14 +95,11 @@ fn model(spec: &str, shared: &Arc<Shared>) -> Result<(Generator, String), String
         }
     }
     let loaded = if spec.is_empty() {
-        // NOTE: `embedded_default` panics if the embedded asset does not decode; keep the
-        //       worker alive and fall back instead.
-        std::panic::catch_unwind(PianistModel::embedded_default).map_err(|_| {
-            "the embedded default model does not load; using the procedural performer".to_owned()
-        })
+        PianistModel::try_embedded_default()
     } else {
-        PianistModel::load_spec(spec).map_err(|e| format!("{e}; using the procedural performer"))
+        PianistModel::load_spec(spec)
     };
+    let loaded = loaded.map_err(|e| format!("{e}; using the procedural performer"));
     let model = Arc::new(loaded?);
     *cache = Some((spec.to_owned(), model.clone()));
     Ok((Generator::Model(model), model_label(spec)))
