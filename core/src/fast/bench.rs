@@ -117,8 +117,29 @@ fn median(mut values: Vec<f64>) -> f64 {
 /// `stream_anticipation_diverging_step_us` (it never does), `offline_frames_per_s`, `offline_frames_per_s_all_threads`,
 /// `train_frames_per_s` (with `train_cpu_per_wall`), `burn_stream_step_us`,
 /// `burn_offline_frames_per_s`, `peak_rss_mb` (with `peak_rss_midi` and `peak_rss_frames`, when
-/// [`BenchOptions::rss_generate`] is set) and the context (`threads`, `threads_all`, `params`).
+/// [`BenchOptions::rss_generate`] is set; measured first, `peak_rss_floor_mb` is this process's
+/// peak at the spawn, which bounds it from below) and the context (`threads`, `threads_all`, `params`).
 pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
+    let mut result = json!({});
+    // Memory first: a child's peak resident set includes its parent's at the spawn (Linux
+    // folds the pre-exec image's high-water mark into it), so the child runs while this
+    // process is still small; `peak_rss_floor_mb` is that floor.
+    if let Some((exe, midi)) = &options.rss_generate {
+        result["peak_rss_midi"] = json!(midi.display().to_string());
+        if let Some(kb) = rusage::max_rss_kb(rusage::SELF) {
+            result["peak_rss_floor_mb"] = json!(kb as f64 / 1024.0);
+        }
+        match generate_peak_rss_mb(exe, midi) {
+            Ok((mb, frames)) => {
+                result["peak_rss_mb"] = json!(mb);
+                result["peak_rss_frames"] = json!(frames);
+            }
+            Err(why) => {
+                eprintln!("peak_rss_mb: {why}");
+                result["peak_rss_mb"] = serde_json::Value::Null;
+            }
+        }
+    }
     let device = default_device();
     let model = PianistModel::new(ModelConfig::default(), &device);
     let net =
@@ -134,11 +155,9 @@ pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
             .max(64),
         options.seed,
     );
-    let mut result = json!({
-        "threads": 1,
-        "threads_all": threads_all,
-        "params": model.parameter_count(),
-    });
+    result["threads"] = json!(1);
+    result["threads_all"] = json!(threads_all);
+    result["params"] = json!(model.parameter_count());
 
     // Streaming: one frame per call, carrying the LSTM state, as the live engine.
     let mut stream = FastStream::new(net.clone());
@@ -241,20 +260,6 @@ pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
         }
     }
 
-    // Memory: `pianist generate` on a long piece, as a child process.
-    if let Some((exe, midi)) = &options.rss_generate {
-        result["peak_rss_midi"] = json!(midi.display().to_string());
-        match generate_peak_rss_mb(exe, midi) {
-            Ok((mb, frames)) => {
-                result["peak_rss_mb"] = json!(mb);
-                result["peak_rss_frames"] = json!(frames);
-            }
-            Err(why) => {
-                eprintln!("peak_rss_mb: {why}");
-                result["peak_rss_mb"] = serde_json::Value::Null;
-            }
-        }
-    }
     std::hint::black_box(sink);
     result
 }
@@ -320,12 +325,9 @@ fn train_frames_per_s(piece: &[FrameInput], steps: usize) -> f64 {
 
 /// Peak resident memory in MB (2^20 bytes) of `exe generate midi --out <temp>.json`, and the
 /// piece's frame count. The child is the only process this benchmark waits for, so the
-/// children's peak from `getrusage(RUSAGE_CHILDREN)` is its own.
+/// children's peak from `getrusage(RUSAGE_CHILDREN)` is its own, but never below the calling
+/// process's peak at the spawn (see `run_bench`).
 pub fn generate_peak_rss_mb(exe: &Path, midi: &Path) -> Result<(f64, usize), String> {
-    let frames = crate::piece::load_piece(midi, &Default::default())
-        .map_err(|e| e.to_string())?
-        .frames
-        .len();
     let dir = tempfile::tempdir().map_err(|e| format!("temporary directory: {e}"))?;
     let output = std::process::Command::new(exe)
         .arg("generate")
@@ -345,6 +347,11 @@ pub fn generate_peak_rss_mb(exe: &Path, midi: &Path) -> Result<(f64, usize), Str
     }
     let kb = rusage::max_rss_kb(rusage::CHILDREN)
         .ok_or("getrusage is not available on this platform")?;
+    // Only now: the piece read here must not raise this process's peak before the spawn.
+    let frames = crate::piece::load_piece(midi, &Default::default())
+        .map_err(|e| e.to_string())?
+        .frames
+        .len();
     Ok((kb as f64 / 1024.0, frames))
 }
 
