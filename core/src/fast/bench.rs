@@ -55,8 +55,8 @@ pub struct BenchOptions {
 }
 
 /// The longest reference piece, relative to the shared data directory: the longest ASAP
-/// performance (Liszt's Sonata, Dvorkine03: 31 minutes, about 56,000 frames); the
-/// authors' four 2019 examples are all shorter.
+/// performance (Liszt's Sonata, Dvorkine03: 29 minutes, 52,755 frames); the authors' four
+/// 2019 examples are all much shorter.
 pub const LONGEST_REFERENCE_PIECE: &str = "asap/Liszt/Sonata/Dvorkine03.mid";
 
 /// Where [`LONGEST_REFERENCE_PIECE`] is in a checkout beside the shared data (`../shared`).
