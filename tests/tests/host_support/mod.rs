@@ -56,13 +56,15 @@ fn build_plugin() -> PathBuf {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let output = Command::new(cargo)
         .current_dir(workspace)
+        // The workspace's own test build: the plugin's cdylib comes out of it with the same
+        // features (`assert_process_allocs` from this crate's dev-dependency) as the rest of
+        // `cargo test --workspace`, so inside that run it is already built and nothing
+        // compiles twice. A narrower build would resolve other features and rebuild burn.
         .args([
-            "build",
-            "-p",
-            "pianist-plugin",
-            "--lib",
-            "--features",
-            "assert_process_allocs",
+            "test",
+            "--workspace",
+            "--no-run",
+            "--locked",
             "--message-format=json-render-diagnostics",
         ])
         .output()
@@ -89,9 +91,31 @@ fn build_plugin() -> PathBuf {
     // A private copy, so a later build replacing the file does not touch the loaded library.
     let dir = workspace.join("target").join("host-tests");
     std::fs::create_dir_all(&dir).unwrap();
+    remove_stale_copies(&dir);
     let copy = dir.join(format!("skeleton-pianist-{}.clap", std::process::id()));
     std::fs::copy(&lib, &copy).expect("cannot copy the plugin library");
     copy
+}
+
+/// Removes the plugin and model copies of earlier test processes that have ended (a plugin
+/// copy is ~80 MB), so repeated runs do not fill the disk.
+fn remove_stale_copies(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let pid = [
+            ("skeleton-pianist-", ".clap"),
+            ("test-model-", ".safetensors"),
+        ]
+        .iter()
+        .find_map(|(prefix, suffix)| name.strip_prefix(prefix)?.strip_suffix(suffix));
+        let ended = pid.is_some_and(|pid| !Path::new("/proc").join(pid).exists());
+        if ended && Path::new("/proc/self").exists() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
 
 /// Host callbacks shared between threads.
