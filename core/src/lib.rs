@@ -19,6 +19,7 @@ pub mod frames;
 pub mod generate;
 pub mod hands;
 pub mod engine;
+pub mod eval;
 pub mod fast;
 pub mod motion;
 pub mod procedural;

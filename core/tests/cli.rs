@@ -158,3 +158,80 @@ fn bad_inputs_give_one_clear_line_and_no_output() {
     assert!(!out.status.success());
     assert_eq!(std::fs::read_to_string(&out_file).unwrap(), "old");
 }
+
+#[test]
+fn eval_lopo_on_tiny_synthetic_data_writes_table_and_chart() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("eval.md");
+    let chart = dir.path().join("eval.png");
+    let out = pianist(&[
+        "eval",
+        "--lopo",
+        "--hand-hint-compare",
+        "--synthetic",
+        "3",
+        "--synthetic-seconds",
+        "2",
+        "--epochs",
+        "1",
+        "--joint-only-epochs",
+        "1",
+        "--batch-size",
+        "1",
+        "--chunk-frames",
+        "8",
+        "--max-steps",
+        "1",
+        "--table",
+        s(&table),
+        "--chart",
+        s(&chart),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(stderr.matches("holding out").count(), 3, "{stderr}");
+    let md = std::fs::read_to_string(&table).unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("**overall**"));
+    for heading in [
+        "with metric",
+        "without metric",
+        "metric + hand hint",
+        "per player",
+        "mean pose",
+        "procedural",
+        "wrist MAE",
+        "## Time per fold",
+    ] {
+        assert!(md.contains(heading), "{heading} missing from {md}");
+    }
+    let png = std::fs::read(&chart).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+}
+
+#[test]
+fn eval_lopo_bad_data_gives_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("eval.md");
+    let missing = dir.path().join("no-such-dir");
+    let run = |asap: &Path| {
+        pianist(&[
+            "eval",
+            "--lopo",
+            "--asap",
+            s(asap),
+            "--epochs",
+            "1",
+            "--table",
+            s(&table),
+        ])
+    };
+    assert_clean_failure(&run(&missing), "not a directory", &table);
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert_clean_failure(&run(&empty), "no performance MIDI files", &table);
+    assert_clean_failure(
+        &pianist(&["eval", "--lopo", "--table", s(&table)]),
+        "--asap DIR or --synthetic N",
+        &table,
+    );
+}

@@ -25,6 +25,9 @@ use pianist_core::skeleton::{CoordFrame, Pose};
 use pianist_core::train::{train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent};
 use pianist_core::window::MetricMode;
 
+#[path = "pianist/eval_cmd.rs"]
+mod eval_cmd;
+
 #[derive(Parser)]
 #[command(name = "pianist", version, about = "MIDI piano performance in, a 30 fps pianist skeleton out")]
 struct Cli {
@@ -141,7 +144,8 @@ enum Command {
     },
     /// Train a model on recordings (MIDI + motion) and/or synthetic procedural data.
     Train(TrainArgs),
-    /// Mean absolute error of a model on recordings, against the mean-pose baseline.
+    /// Mean absolute error of a model on recordings, against the mean-pose baseline; with
+    /// --lopo, leave-one-piece-out training and testing like the paper.
     Eval(EvalArgs),
     /// Generate motion for the built-in example with the embedded model.
     Demo {
@@ -273,6 +277,8 @@ struct EvalArgs {
     /// Model to evaluate (a file, `chainer:PATH`, or `embedded`).
     #[arg(long, default_value = "embedded")]
     model: String,
+    #[command(flatten)]
+    lopo: eval_cmd::LopoArgs,
 }
 
 fn main() -> ExitCode {
@@ -346,6 +352,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Train(args) => run_train(args),
+        Command::Eval(args) if args.lopo.requested() => eval_cmd::run(&args.data, &args.lopo),
         Command::Eval(args) => run_eval(args),
         Command::Demo { out_dir } => run_demo(&out_dir),
         Command::Bench { stream_steps, train_steps, rss_midi } => {
