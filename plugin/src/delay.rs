@@ -141,13 +141,17 @@ impl PassThroughDelay {
         if delay > 0 {
             let start = self.audio_pos;
             for (ch, ring) in channels.iter_mut().zip(self.audio.iter_mut()) {
-                let mut pos = start;
-                for sample in ch.iter_mut().take(block_len) {
-                    std::mem::swap(&mut ring[pos], sample);
-                    pos += 1;
-                    if pos == delay {
-                        pos = 0;
-                    }
+                // Each sample trades places with the one `delay` samples older; done in
+                // contiguous runs up to the ring's end (a per-sample loop cost ~1 ns a sample).
+                let len = block_len.min(ch.len());
+                let block = &mut ch[..len];
+                let ring = &mut ring[..delay];
+                let (mut done, mut pos) = (0, start);
+                while done < block.len() {
+                    let run = (block.len() - done).min(delay - pos);
+                    block[done..done + run].swap_with_slice(&mut ring[pos..pos + run]);
+                    done += run;
+                    pos = (pos + run) % delay;
                 }
             }
             self.audio_pos = (start + block_len) % delay;
@@ -192,6 +196,35 @@ mod tests {
         assert_eq!(audio_out[10], 0.0);
         assert_eq!(audio_out[11], 1.0);
         assert_eq!(audio_out[34], 24.0);
+    }
+
+    #[test]
+    fn audio_comes_out_delay_samples_later_for_any_block_size() {
+        for (delay, block) in [
+            (10, 3),
+            (10, 10),
+            (10, 25),
+            (7, 512),
+            (3200, 512),
+            (3200, 4096),
+        ] {
+            let mut line = PassThroughDelay::new(4000);
+            line.set_delay(delay, &mut |_| {});
+            let total = 3 * delay.max(block) + 11;
+            let input: Vec<f32> = (0..total).map(|i| i as f32 + 1.0).collect();
+            let mut output = Vec::new();
+            for chunk in input.chunks(block) {
+                let mut left = chunk.to_vec();
+                let mut right: Vec<f32> = chunk.iter().map(|v| -v).collect();
+                line.process_audio(&mut [&mut left[..], &mut right[..]], chunk.len());
+                assert!(left.iter().zip(&right).all(|(l, r)| *l == -*r));
+                output.extend(left);
+            }
+            let expected: Vec<f32> = (0..total)
+                .map(|t| if t < delay { 0.0 } else { input[t - delay] })
+                .collect();
+            assert_eq!(output, expected, "delay {delay}, block {block}");
+        }
     }
 
     #[test]
