@@ -12,13 +12,21 @@ fn main() {
     let width = strip_columns(t);
     let device = default_device().autodiff();
     let mut net = ModelConfig::default().init(&device);
-    let roll: Vec<f32> = (0..b * PITCHES * width).map(|i| ((i * 7919) % 20 == 0) as u8 as f32).collect();
+    let roll: Vec<f32> = (0..b * PITCHES * width)
+        .map(|i| ((i * 7919) % 20 == 0) as u8 as f32)
+        .collect();
     let metric = vec![0.0f32; b * METRIC_ROWS * width];
     let mut opt = AdamConfig::new().init();
     for _ in 0..4 {
         let started = Instant::now();
-        let r = Tensor::from_data(TensorData::new(roll.clone(), [b, 1, PITCHES, width]), &device);
-        let m = Tensor::from_data(TensorData::new(metric.clone(), [b, 1, METRIC_ROWS, width]), &device);
+        let r = Tensor::from_data(
+            TensorData::new(roll.clone(), [b, 1, PITCHES, width]),
+            &device,
+        );
+        let m = Tensor::from_data(
+            TensorData::new(metric.clone(), [b, 1, METRIC_ROWS, width]),
+            &device,
+        );
         let (y, _) = net.forward_strips(r, m, t, None);
         let loss = y.abs().sum();
         let _ = to_vec(loss.clone());

@@ -27,7 +27,11 @@ pub enum DatasetError {
 
 /// Motion of a piece in pixels turned into a normalized training recording; frames beyond
 /// the motion are masked out, motion beyond the piece is dropped.
-pub fn recording_from_motion(name: &str, piece: &Piece, clip: &MotionClip) -> Result<(Recording, Normalization), DatasetError> {
+pub fn recording_from_motion(
+    name: &str,
+    piece: &Piece,
+    clip: &MotionClip,
+) -> Result<(Recording, Normalization), DatasetError> {
     let n = piece.frames.len();
     let mut poses = vec![Pose::default(); n];
     let mut valid = vec![[false; JOINT_COUNT]; n];
@@ -35,30 +39,67 @@ pub fn recording_from_motion(name: &str, piece: &Piece, clip: &MotionClip) -> Re
         if frame.index >= 0 && (frame.index as usize) < n {
             let i = frame.index as usize;
             poses[i] = frame.pose;
-            for ((slot, &ok), xy) in valid[i].iter_mut().zip(&frame.valid).zip(&frame.pose.joints) {
+            for ((slot, &ok), xy) in valid[i]
+                .iter_mut()
+                .zip(&frame.valid)
+                .zip(&frame.pose.joints)
+            {
                 *slot = ok && xy.iter().all(|v| v.is_finite());
             }
         }
     }
     let norm = match clip.coords {
-        CoordFrame::Normalized => Normalization { center_x: 0.0, center_y: 0.0, scale: 1.0 },
-        CoordFrame::Pixels => Normalization::fit(&poses, Some(&valid)).ok_or_else(|| DatasetError::NoValidJoints(name.to_owned()))?,
+        CoordFrame::Normalized => Normalization {
+            center_x: 0.0,
+            center_y: 0.0,
+            scale: 1.0,
+        },
+        CoordFrame::Pixels => Normalization::fit(&poses, Some(&valid))
+            .ok_or_else(|| DatasetError::NoValidJoints(name.to_owned()))?,
     };
     let poses = poses.iter().map(|p| norm.apply(p)).collect();
-    Ok((Recording { name: name.to_owned(), frames: piece.frames.clone(), poses, valid }, norm))
+    Ok((
+        Recording {
+            name: name.to_owned(),
+            frames: piece.frames.clone(),
+            poses,
+            valid,
+        },
+        norm,
+    ))
 }
 
 /// The procedural performer's motion for a piece as a training recording (pixels too).
-pub fn procedural_recording(name: &str, piece: &Piece, style: &Style, seed: u64) -> (Recording, Normalization, Vec<Pose>) {
-    let pixels = perform(&piece.performance.notes, &piece.beats, piece.frames.len(), style, seed);
+pub fn procedural_recording(
+    name: &str,
+    piece: &Piece,
+    style: &Style,
+    seed: u64,
+) -> (Recording, Normalization, Vec<Pose>) {
+    let pixels = perform(
+        &piece.performance.notes,
+        &piece.beats,
+        piece.frames.len(),
+        style,
+        seed,
+    );
     let mut clip = MotionClip::new(CoordFrame::Pixels, None);
-    clip.frames = pixels.iter().enumerate().map(|(i, p)| crate::motion::MotionFrame::new(i as i64, i as f64 / FPS, *p)).collect();
-    let (rec, norm) = recording_from_motion(name, piece, &clip).expect("procedural poses are finite");
+    clip.frames = pixels
+        .iter()
+        .enumerate()
+        .map(|(i, p)| crate::motion::MotionFrame::new(i as i64, i as f64 / FPS, *p))
+        .collect();
+    let (rec, norm) =
+        recording_from_motion(name, piece, &clip).expect("procedural poses are finite");
     (rec, norm, pixels)
 }
 
 /// Reads a motion file (`.json`) or an OpenPose directory for a piece.
-pub fn read_motion_for(path: &Path, openpose_frame_offset: i64, min_confidence: f32) -> Result<MotionClip, MotionError> {
+pub fn read_motion_for(
+    path: &Path,
+    openpose_frame_offset: i64,
+    min_confidence: f32,
+) -> Result<MotionClip, MotionError> {
     if path.is_dir() {
         read_openpose_dir(path, openpose_frame_offset, min_confidence)
     } else {
@@ -69,7 +110,11 @@ pub fn read_motion_for(path: &Path, openpose_frame_offset: i64, min_confidence: 
 /// A synthetic piece from the composer, as a [`Piece`].
 pub fn synthetic_piece(seed: u64, duration_s: f64) -> Piece {
     let c = compose(seed, duration_s);
-    let end_s = c.notes.iter().map(|n| n.offset_s).fold(c.duration_s, f64::max);
+    let end_s = c
+        .notes
+        .iter()
+        .map(|n| n.offset_s)
+        .fold(c.duration_s, f64::max);
     let performance = Performance {
         notes: c.notes,
         sustain: c.sustain,
@@ -79,7 +124,12 @@ pub fn synthetic_piece(seed: u64, duration_s: f64) -> Piece {
         track_count: 2,
     };
     let beat_source = BeatSource::Annotations(PathBuf::from(format!("composer seed {seed}")));
-    Piece::new(PathBuf::from(format!("synthetic-{seed}.mid")), performance, c.beats, beat_source)
+    Piece::new(
+        PathBuf::from(format!("synthetic-{seed}.mid")),
+        performance,
+        c.beats,
+        beat_source,
+    )
 }
 
 /// Style presets used as distinct players.
@@ -89,7 +139,11 @@ pub fn style_presets() -> Vec<(&'static str, Style)> {
 
 /// The synthetic corpus: `count` composed pieces of `duration_s`, each played by the style
 /// presets in turn, seeds from `seed`.
-pub fn synthetic_recordings(count: usize, duration_s: f64, seed: u64) -> (Vec<Recording>, Vec<Normalization>) {
+pub fn synthetic_recordings(
+    count: usize,
+    duration_s: f64,
+    seed: u64,
+) -> (Vec<Recording>, Vec<Normalization>) {
     let styles = style_presets();
     let mut recordings = Vec::new();
     let mut norms = Vec::new();
@@ -97,7 +151,12 @@ pub fn synthetic_recordings(count: usize, duration_s: f64, seed: u64) -> (Vec<Re
         let piece_seed = seed.wrapping_mul(1000).wrapping_add(k as u64);
         let piece = synthetic_piece(piece_seed, duration_s);
         let (style_name, style) = &styles[k % styles.len()];
-        let (rec, norm, _) = procedural_recording(&format!("synthetic-{piece_seed}-{style_name}"), &piece, style, piece_seed);
+        let (rec, norm, _) = procedural_recording(
+            &format!("synthetic-{piece_seed}-{style_name}"),
+            &piece,
+            style,
+            piece_seed,
+        );
         recordings.push(rec);
         norms.push(norm);
     }
@@ -122,12 +181,22 @@ pub fn image_plane_from(norms: &[Normalization]) -> ImagePlane {
 pub fn mean_absolute_error(predicted: &[Pose], recording: &Recording) -> f64 {
     let (mut sum, mut count) = (0.0f64, 0usize);
     for ((p, t), valid) in predicted.iter().zip(&recording.poses).zip(&recording.valid) {
-        for ((a, b), _) in p.joints.iter().zip(&t.joints).zip(valid).filter(|(_, &ok)| ok) {
+        for ((a, b), _) in p
+            .joints
+            .iter()
+            .zip(&t.joints)
+            .zip(valid)
+            .filter(|(_, &ok)| ok)
+        {
             sum += (a[0] - b[0]).abs() as f64 + (a[1] - b[1]).abs() as f64;
             count += 2;
         }
     }
-    if count == 0 { f64::NAN } else { sum / count as f64 }
+    if count == 0 {
+        f64::NAN
+    } else {
+        sum / count as f64
+    }
 }
 
 /// The mean normalized pose over recordings (the mean-pose baseline).
@@ -154,6 +223,13 @@ pub fn mean_pose(recordings: &[Recording]) -> Pose {
 }
 
 /// MAE of a model on recordings (no smoothing, as the paper's evaluation of raw output).
-pub fn model_mae(model: &PianistModel, recordings: &[Recording], options: &GenerateOptions) -> Vec<f64> {
-    recordings.iter().map(|r| mean_absolute_error(&generate(model, &r.frames, options), r)).collect()
+pub fn model_mae(
+    model: &PianistModel,
+    recordings: &[Recording],
+    options: &GenerateOptions,
+) -> Vec<f64> {
+    recordings
+        .iter()
+        .map(|r| mean_absolute_error(&generate(model, &r.frames, options), r))
+        .collect()
 }

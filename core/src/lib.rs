@@ -4,25 +4,25 @@
 //! and a metric CNN feed a two-layer LSTM that predicts 8 joints per video frame. This crate
 //! knows nothing of plugins: the plugin and the `pianist` command line both drive it.
 
-pub mod metric;
-pub mod model;
-pub mod model_file;
-pub mod notes;
-pub mod piece;
-pub mod skeleton;
-pub mod smooth;
-pub mod train;
 pub mod chainer;
 pub mod compose;
 pub mod dataset;
-pub mod frames;
-pub mod generate;
-pub mod hands;
 pub mod engine;
 pub mod eval;
 pub mod fast;
+pub mod frames;
+pub mod generate;
+pub mod hands;
+pub mod metric;
+pub mod model;
+pub mod model_file;
 pub mod motion;
+pub mod notes;
+pub mod piece;
 pub mod procedural;
-pub mod window;
 #[cfg(feature = "cli")]
 pub mod render;
+pub mod skeleton;
+pub mod smooth;
+pub mod train;
+pub mod window;

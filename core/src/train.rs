@@ -174,15 +174,25 @@ struct ChunkRef {
 }
 
 /// Streams of chunks for one epoch: recordings in a seeded order, balanced over the streams.
-fn plan_streams(recordings: &[Recording], config: &TrainConfig, rng: &mut ChaCha8Rng) -> Vec<Vec<Option<ChunkRef>>> {
+fn plan_streams(
+    recordings: &[Recording],
+    config: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<Option<ChunkRef>>> {
     let mut order: Vec<usize> = (0..recordings.len()).collect();
     order.shuffle(rng);
     let mut streams: Vec<Vec<Option<ChunkRef>>> = vec![Vec::new(); config.batch_size.max(1)];
     for r in order {
-        let shortest = (0..streams.len()).min_by_key(|&s| streams[s].len()).unwrap_or(0);
+        let shortest = (0..streams.len())
+            .min_by_key(|&s| streams[s].len())
+            .unwrap_or(0);
         let frames = recordings[r].frames.len();
         for (k, start) in (0..frames).step_by(config.chunk_frames).enumerate() {
-            streams[shortest].push(Some(ChunkRef { recording: r, start, reset: k == 0 }));
+            streams[shortest].push(Some(ChunkRef {
+                recording: r,
+                start,
+                reset: k == 0,
+            }));
         }
     }
     let longest = streams.iter().map(Vec::len).max().unwrap_or(0);
@@ -206,7 +216,13 @@ struct StepBatch {
     valid_frames: usize,
 }
 
-fn build_step(recordings: &[Recording], chunks: &[Option<ChunkRef>], t_len: usize, mode: MetricMode, channels: usize) -> StepBatch {
+fn build_step(
+    recordings: &[Recording],
+    chunks: &[Option<ChunkRef>],
+    t_len: usize,
+    mode: MetricMode,
+    channels: usize,
+) -> StepBatch {
     let b = chunks.len();
     let n = b * t_len;
     let width = strip_columns(t_len);
@@ -228,9 +244,18 @@ fn build_step(recordings: &[Recording], chunks: &[Option<ChunkRef>], t_len: usiz
             batch.keep_state[s] = 0.0;
         }
         let rec = &recordings[chunk.recording];
-        let roll = &mut batch.roll[s * channels * PITCHES * width..(s + 1) * channels * PITCHES * width];
+        let roll =
+            &mut batch.roll[s * channels * PITCHES * width..(s + 1) * channels * PITCHES * width];
         let metric = &mut batch.metric[s * METRIC_ROWS * width..(s + 1) * METRIC_ROWS * width];
-        piece_strip(&rec.frames, chunk.start, t_len, mode, channels, roll, metric);
+        piece_strip(
+            &rec.frames,
+            chunk.start,
+            t_len,
+            mode,
+            channels,
+            roll,
+            metric,
+        );
         for t in 0..t_len {
             let f = chunk.start + t;
             if f >= rec.frames.len() {
@@ -265,10 +290,21 @@ fn limbs(poses: Tensor<2>) -> Tensor<2> {
 }
 
 /// The paper's loss on one batch; returns (loss, joint L1 per valid coordinate).
-fn loss(pred: Tensor<2>, batch: &StepBatch, limb_term: bool, device: &Device) -> (Tensor<1>, Tensor<1>) {
+fn loss(
+    pred: Tensor<2>,
+    batch: &StepBatch,
+    limb_term: bool,
+    device: &Device,
+) -> (Tensor<1>, Tensor<1>) {
     let n = batch.target.len() / POSE_VALUES;
-    let target: Tensor<2> = Tensor::from_data(TensorData::new(batch.target.clone(), [n, POSE_VALUES]), device);
-    let mask: Tensor<2> = Tensor::from_data(TensorData::new(batch.mask.clone(), [n, POSE_VALUES]), device);
+    let target: Tensor<2> = Tensor::from_data(
+        TensorData::new(batch.target.clone(), [n, POSE_VALUES]),
+        device,
+    );
+    let mask: Tensor<2> = Tensor::from_data(
+        TensorData::new(batch.mask.clone(), [n, POSE_VALUES]),
+        device,
+    );
     let frames = batch.valid_frames.max(1) as f64;
     let coords = batch.mask.iter().sum::<f32>().max(1.0) as f64;
     let joint_abs = (pred.clone() - target.clone()).abs() * mask;
@@ -278,7 +314,10 @@ fn loss(pred: Tensor<2>, batch: &StepBatch, limb_term: bool, device: &Device) ->
     if !limb_term {
         return (joint_loss, joint_mae);
     }
-    let limb_mask: Tensor<2> = Tensor::from_data(TensorData::new(batch.limb_mask.clone(), [n, LIMBS.len() * 2]), device);
+    let limb_mask: Tensor<2> = Tensor::from_data(
+        TensorData::new(batch.limb_mask.clone(), [n, LIMBS.len() * 2]),
+        device,
+    );
     let limb_loss = ((limbs(pred) - limbs(target)).abs() * limb_mask).sum() / frames;
     (joint_loss + limb_loss, joint_mae)
 }
@@ -302,10 +341,18 @@ pub fn train(
 ) -> Result<(PianistModel, Vec<EpochRecord>), TrainError> {
     let total_frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
     if total_frames == 0 {
-        return Err(TrainError::NoData(format!("{} recordings with no frames", recordings.len())));
+        return Err(TrainError::NoData(format!(
+            "{} recordings with no frames",
+            recordings.len()
+        )));
     }
-    if recordings.iter().any(|r| r.poses.len() != r.frames.len() || r.valid.len() != r.frames.len()) {
-        return Err(TrainError::NoData("a recording has different numbers of frames and poses".into()));
+    if recordings
+        .iter()
+        .any(|r| r.poses.len() != r.frames.len() || r.valid.len() != r.frames.len())
+    {
+        return Err(TrainError::NoData(
+            "a recording has different numbers of frames and poses".into(),
+        ));
     }
     let device = default_device().autodiff();
     device.seed(config.seed);
@@ -314,8 +361,10 @@ pub fn train(
     let mut model = start.unwrap_or_else(|| PianistModel::new(model_config, &device));
     let resumed = match checkpoint_dir {
         Some(dir) if dir.join("state.json").exists() => {
-            let text = std::fs::read_to_string(dir.join("state.json")).map_err(|e| checkpoint_error(dir, e))?;
-            let state: CheckpointState = serde_json::from_str(&text).map_err(|e| checkpoint_error(dir, e))?;
+            let text = std::fs::read_to_string(dir.join("state.json"))
+                .map_err(|e| checkpoint_error(dir, e))?;
+            let state: CheckpointState =
+                serde_json::from_str(&text).map_err(|e| checkpoint_error(dir, e))?;
             model = PianistModel::load(&dir.join("model.safetensors"))?;
             epochs_done = state.epochs_done;
             history = state.history;
@@ -329,7 +378,8 @@ pub fn train(
     let adam = |decay: bool| {
         let c = AdamConfig::new();
         if decay {
-            c.with_weight_decay(Some(WeightDecayConfig::new(config.weight_decay))).init()
+            c.with_weight_decay(Some(WeightDecayConfig::new(config.weight_decay)))
+                .init()
         } else {
             c.init()
         }
@@ -338,7 +388,9 @@ pub fn train(
     let mut optimizer = adam(stage(epochs_done));
     if resumed && checkpoint_dir.is_some_and(|d| d.join("optimizer.bpk").exists()) {
         let dir = checkpoint_dir.expect("checked");
-        optimizer = optimizer.load(dir.join("optimizer.bpk")).map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+        optimizer = optimizer
+            .load(dir.join("optimizer.bpk"))
+            .map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     // Skip the stream orders of the epochs already done, so a resumed run equals an unbroken one.
@@ -362,16 +414,26 @@ pub fn train(
             let batch = build_step(recordings, &chunks, config.chunk_frames, mode, channels);
             let b = chunks.len();
             let n = b * config.chunk_frames;
-            let keep: Tensor<2> = Tensor::from_data(TensorData::new(batch.keep_state.clone(), [b, 1]), &device);
+            let keep: Tensor<2> =
+                Tensor::from_data(TensorData::new(batch.keep_state.clone(), [b, 1]), &device);
             state = state.map(|s| {
                 let k = |st: burn::nn::LstmState<2>| {
                     burn::nn::LstmState::new(st.cell * keep.clone(), st.hidden * keep.clone())
                 };
-                NetState { lstm1: k(s.lstm1), lstm2: k(s.lstm2) }
+                NetState {
+                    lstm1: k(s.lstm1),
+                    lstm2: k(s.lstm2),
+                }
             });
             let width = strip_columns(config.chunk_frames);
-            let roll = Tensor::from_data(TensorData::new(batch.roll.clone(), [b, channels, PITCHES, width]), &device);
-            let metric = Tensor::from_data(TensorData::new(batch.metric.clone(), [b, 1, METRIC_ROWS, width]), &device);
+            let roll = Tensor::from_data(
+                TensorData::new(batch.roll.clone(), [b, channels, PITCHES, width]),
+                &device,
+            );
+            let metric = Tensor::from_data(
+                TensorData::new(batch.metric.clone(), [b, 1, METRIC_ROWS, width]),
+                &device,
+            );
             let (out, new_state) = net.forward_strips(roll, metric, config.chunk_frames, state);
             state = Some(new_state.detach());
             let (loss_value, mae) = loss(out.reshape([n, POSE_VALUES]), &batch, limb_term, &device);
@@ -428,9 +490,15 @@ fn save_checkpoint(
     std::fs::create_dir_all(dir).map_err(|e| checkpoint_error(dir, e))?;
     model.save(&dir.join("model.safetensors"))?;
     let tmp = dir.join("optimizer.bpk.tmp");
-    optimizer.save(&tmp).map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+    optimizer
+        .save(&tmp)
+        .map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
     std::fs::rename(&tmp, dir.join("optimizer.bpk")).map_err(|e| checkpoint_error(dir, e))?;
-    let state = CheckpointState { config: config.clone(), epochs_done, history: history.to_vec() };
+    let state = CheckpointState {
+        config: config.clone(),
+        epochs_done,
+        history: history.to_vec(),
+    };
     let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(dir, e))?;
     crate::motion::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
         .map_err(|e| checkpoint_error(dir, e))?;
@@ -438,11 +506,18 @@ fn save_checkpoint(
 }
 
 /// Writes the loss curve as CSV (`epoch,loss,joint_mae,frames_per_s`).
-pub fn write_loss_csv(path: &Path, history: &[EpochRecord]) -> Result<(), crate::motion::MotionError> {
+pub fn write_loss_csv(
+    path: &Path,
+    history: &[EpochRecord],
+) -> Result<(), crate::motion::MotionError> {
     crate::motion::write_atomically(path, |w| {
         writeln!(w, "epoch,loss,joint_mae,frames_per_s")?;
         for r in history {
-            writeln!(w, "{},{},{},{:.1}", r.epoch, r.loss, r.joint_mae, r.frames_per_s)?;
+            writeln!(
+                w,
+                "{},{},{},{:.1}",
+                r.epoch, r.loss, r.joint_mae, r.frames_per_s
+            )?;
         }
         Ok(())
     })
@@ -460,31 +535,74 @@ mod tests {
         let mut poses = Vec::new();
         for f in 0..frames {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
-            let mut frame = FrameInput { metric: if f % 15 == 0 { MetricClass::Beat } else { MetricClass::NoBeat }, ..Default::default() };
+            let mut frame = FrameInput {
+                metric: if f % 15 == 0 {
+                    MetricClass::Beat
+                } else {
+                    MetricClass::NoBeat
+                },
+                ..Default::default()
+            };
             let key = 40 + ((s >> 50) % 40) as u8;
             frame.keys_down.insert(key);
             inputs.push(frame);
             let x = (key as f32 - 60.0) / 20.0;
-            poses.push(Pose::from_interleaved(&[x, -x, 0.5, 0.1, -0.5, 0.2, x, 0.3, 0.1, 0.1, x, 0.0, -x, 0.4, 0.2, -0.2]));
+            poses.push(Pose::from_interleaved(&[
+                x, -x, 0.5, 0.1, -0.5, 0.2, x, 0.3, 0.1, 0.1, x, 0.0, -x, 0.4, 0.2, -0.2,
+            ]));
         }
-        Recording { name: name.into(), frames: inputs, poses, valid: vec![[true; JOINT_COUNT]; frames] }
+        Recording {
+            name: name.into(),
+            frames: inputs,
+            poses,
+            valid: vec![[true; JOINT_COUNT]; frames],
+        }
     }
 
     fn small_config() -> TrainConfig {
-        TrainConfig { epochs: 2, joint_only_epochs: 1, chunk_frames: 8, batch_size: 2, learning_rate: 3e-3, ..Default::default() }
+        TrainConfig {
+            epochs: 2,
+            joint_only_epochs: 1,
+            chunk_frames: 8,
+            batch_size: 2,
+            learning_rate: 3e-3,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn loss_goes_down_and_masks_apply() {
         let recs = vec![toy_recording("a", 24, 1), toy_recording("b", 20, 2)];
-        let config = TrainConfig { epochs: 4, ..small_config() };
-        let (_, history) = train(None, ModelConfig::default(), &recs, &config, None, &mut |_| {}).unwrap();
+        let config = TrainConfig {
+            epochs: 4,
+            ..small_config()
+        };
+        let (_, history) = train(
+            None,
+            ModelConfig::default(),
+            &recs,
+            &config,
+            None,
+            &mut |_| {},
+        )
+        .unwrap();
         assert_eq!(history.len(), 4);
         assert!(history[3].joint_mae < history[0].joint_mae, "{history:?}");
         // Masked joints never count: a recording with every joint invalid trains on nothing.
         let mut hidden = toy_recording("c", 16, 3);
         hidden.valid = vec![[false; JOINT_COUNT]; 16];
-        let (_, h) = train(None, ModelConfig::default(), &[hidden], &TrainConfig { epochs: 1, ..small_config() }, None, &mut |_| {}).unwrap();
+        let (_, h) = train(
+            None,
+            ModelConfig::default(),
+            &[hidden],
+            &TrainConfig {
+                epochs: 1,
+                ..small_config()
+            },
+            None,
+            &mut |_| {},
+        )
+        .unwrap();
         assert_eq!(h[0].loss, 0.0);
     }
 
@@ -493,25 +611,61 @@ mod tests {
         let recs = vec![toy_recording("a", 20, 5), toy_recording("b", 18, 6)];
         let config = small_config();
         let run = |dir: Option<&Path>, config: &TrainConfig| {
-            train(None, ModelConfig::default(), &recs, config, dir, &mut |_| {}).unwrap()
+            train(
+                None,
+                ModelConfig::default(),
+                &recs,
+                config,
+                dir,
+                &mut |_| {},
+            )
+            .unwrap()
         };
         let (m1, h1) = run(None, &config);
         let (m2, h2) = run(None, &config);
-        assert_eq!(h1.iter().map(|r| r.loss).collect::<Vec<_>>(), h2.iter().map(|r| r.loss).collect::<Vec<_>>());
-        assert_eq!(to_vec(m1.net.out.weight.val()), to_vec(m2.net.out.weight.val()));
+        assert_eq!(
+            h1.iter().map(|r| r.loss).collect::<Vec<_>>(),
+            h2.iter().map(|r| r.loss).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            to_vec(m1.net.out.weight.val()),
+            to_vec(m2.net.out.weight.val())
+        );
         let dir = tempfile::tempdir().unwrap();
-        run(Some(dir.path()), &TrainConfig { epochs: 1, ..config.clone() });
-        assert!(dir.path().join("model.safetensors").exists() && dir.path().join("loss.csv").exists());
+        run(
+            Some(dir.path()),
+            &TrainConfig {
+                epochs: 1,
+                ..config.clone()
+            },
+        );
+        assert!(
+            dir.path().join("model.safetensors").exists() && dir.path().join("loss.csv").exists()
+        );
         let (m3, h3) = run(Some(dir.path()), &config);
         assert_eq!(h3.len(), 2);
-        assert!((h3[1].loss - h1[1].loss).abs() < 1e-5 * h1[1].loss.abs().max(1.0), "{h3:?} vs {h1:?}");
-        let (a, b) = (to_vec(m3.net.out.weight.val()), to_vec(m1.net.out.weight.val()));
+        assert!(
+            (h3[1].loss - h1[1].loss).abs() < 1e-5 * h1[1].loss.abs().max(1.0),
+            "{h3:?} vs {h1:?}"
+        );
+        let (a, b) = (
+            to_vec(m3.net.out.weight.val()),
+            to_vec(m1.net.out.weight.val()),
+        );
         assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
     }
 
     #[test]
     fn empty_data_is_an_error() {
-        let err = train(None, ModelConfig::default(), &[], &small_config(), None, &mut |_| {}).unwrap_err();
+        let err = train(
+            None,
+            ModelConfig::default(),
+            &[],
+            &small_config(),
+            None,
+            &mut |_| {},
+        )
+        .unwrap_err();
         assert!(matches!(err, TrainError::NoData(_)));
     }
 }

@@ -7,7 +7,10 @@ use std::process::{Command, Output};
 use pianist_core::motion::{read_motion_json, read_motion_jsonl};
 
 fn pianist(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pianist")).args(args).output().expect("the pianist binary runs")
+    Command::new(env!("CARGO_BIN_EXE_pianist"))
+        .args(args)
+        .output()
+        .expect("the pianist binary runs")
 }
 
 /// A small MIDI file from the built-in composer.
@@ -25,8 +28,15 @@ fn s(p: &Path) -> &str {
 /// Asserts a failed run: non-zero exit, one line on stderr naming `names`, no `out` file.
 fn assert_clean_failure(out: &Output, names: &str, out_file: &Path) {
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "expected failure, got success: {stderr}");
-    assert_eq!(stderr.trim_end().lines().count(), 1, "one line expected: {stderr}");
+    assert!(
+        !out.status.success(),
+        "expected failure, got success: {stderr}"
+    );
+    assert_eq!(
+        stderr.trim_end().lines().count(),
+        1,
+        "one line expected: {stderr}"
+    );
     assert!(stderr.contains(names), "'{stderr}' should name {names}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(!out_file.exists(), "no output may be written on failure");
@@ -40,22 +50,55 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     let frames = perf.frame_count();
     let json = dir.path().join("out.json");
     let out = pianist(&["generate", s(&midi), "--out", s(&json)]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let clip = read_motion_json(&json).unwrap();
     assert_eq!(clip.frames.len(), frames);
-    assert!(clip.frames.iter().all(|f| f.pose.is_finite() && f.beat.is_some()));
+    assert!(clip
+        .frames
+        .iter()
+        .all(|f| f.pose.is_finite() && f.beat.is_some()));
     assert!((clip.frames[30].time_s - 1.0).abs() < 1e-9);
 
     let csv = dir.path().join("out.csv");
-    let out = pianist(&["generate", s(&midi), "--generator", "procedural", "--coords", "normalized", "--out", s(&csv)]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = pianist(&[
+        "generate",
+        s(&midi),
+        "--generator",
+        "procedural",
+        "--coords",
+        "normalized",
+        "--out",
+        s(&csv),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = std::fs::read_to_string(&csv).unwrap();
     assert!(text.starts_with("index,time_s,beat,nose_x,nose_y"));
     assert_eq!(text.lines().count(), frames + 1);
 
     let jsonl = dir.path().join("out.jsonl");
-    let out = pianist(&["generate", s(&midi), "--no-metric", "--no-smooth", "--tempo", "90", "--out", s(&jsonl)]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = pianist(&[
+        "generate",
+        s(&midi),
+        "--no-metric",
+        "--no-smooth",
+        "--tempo",
+        "90",
+        "--out",
+        s(&jsonl),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(read_motion_jsonl(&jsonl).unwrap().frames.len(), frames);
 }
 
@@ -63,10 +106,17 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
 fn demo_writes_the_example_and_its_motion() {
     let dir = tempfile::tempdir().unwrap();
     let out = pianist(&["demo", "--out-dir", s(dir.path())]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let clip = read_motion_json(&dir.path().join("demo_motion.json")).unwrap();
     assert!(clip.frames.len() > 800);
-    assert!(pianist_core::notes::read_midi_file(&dir.path().join("demo.mid"), Default::default()).is_ok());
+    assert!(
+        pianist_core::notes::read_midi_file(&dir.path().join("demo.mid"), Default::default())
+            .is_ok()
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("demo_motion.json"));
 }
 
@@ -75,21 +125,64 @@ fn train_a_few_steps_checkpoints_resumes_and_evaluates() {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("m.safetensors");
     let ckpt = dir.path().join("ckpt");
-    let args = ["train", "--synthetic", "2", "--synthetic-seconds", "6", "--epochs", "2", "--joint-only-epochs", "1", "--batch-size", "2", "--chunk-frames", "32"];
+    let args = [
+        "train",
+        "--synthetic",
+        "2",
+        "--synthetic-seconds",
+        "6",
+        "--epochs",
+        "2",
+        "--joint-only-epochs",
+        "1",
+        "--batch-size",
+        "2",
+        "--chunk-frames",
+        "32",
+    ];
     let mut first: Vec<&str> = args.to_vec();
-    first.extend(["--max-steps", "2", "--checkpoint-dir", s(&ckpt), "--out", s(&model)]);
+    first.extend([
+        "--max-steps",
+        "2",
+        "--checkpoint-dir",
+        s(&ckpt),
+        "--out",
+        s(&model),
+    ]);
     let out = pianist(&first);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(model.exists() && ckpt.join("state.json").exists());
     assert!(model.with_extension("loss.csv").exists() && model.with_extension("loss.png").exists());
     let mut resume: Vec<&str> = args.to_vec();
     resume.extend(["--checkpoint-dir", s(&ckpt), "--out", s(&model)]);
     let out = pianist(&resume);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let csv = std::fs::read_to_string(model.with_extension("loss.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "two epochs after resuming: {csv}");
-    let out = pianist(&["eval", "--model", s(&model), "--synthetic", "1", "--synthetic-seconds", "5", "--data-seed", "99"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = pianist(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--synthetic",
+        "1",
+        "--synthetic-seconds",
+        "5",
+        "--data-seed",
+        "99",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("| **mean** |"), "{table}");
 }
@@ -103,53 +196,143 @@ fn bad_inputs_give_one_clear_line_and_no_output() {
 
     let truncated = dir.path().join("truncated.mid");
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
-    assert_clean_failure(&pianist(&["generate", s(&truncated), "--out", s(&out_file)]), "truncated.mid", &out_file);
+    assert_clean_failure(
+        &pianist(&["generate", s(&truncated), "--out", s(&out_file)]),
+        "truncated.mid",
+        &out_file,
+    );
 
     let random = dir.path().join("random.mid");
-    std::fs::write(&random, (0..4000u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect::<Vec<_>>()).unwrap();
-    assert_clean_failure(&pianist(&["generate", s(&random), "--out", s(&out_file)]), "random.mid", &out_file);
+    std::fs::write(
+        &random,
+        (0..4000u32)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
+    assert_clean_failure(
+        &pianist(&["generate", s(&random), "--out", s(&out_file)]),
+        "random.mid",
+        &out_file,
+    );
 
     let empty = dir.path().join("empty.mid");
     std::fs::write(&empty, b"").unwrap();
-    assert_clean_failure(&pianist(&["generate", s(&empty), "--out", s(&out_file)]), "empty.mid", &out_file);
+    assert_clean_failure(
+        &pianist(&["generate", s(&empty), "--out", s(&out_file)]),
+        "empty.mid",
+        &out_file,
+    );
 
     let silent = dir.path().join("silent.mid");
     // A valid file with one track and only an end-of-track event.
-    std::fs::write(&silent, b"MThd\x00\x00\x00\x06\x00\x00\x00\x01\x01\xe0MTrk\x00\x00\x00\x04\x00\xff\x2f\x00").unwrap();
+    std::fs::write(
+        &silent,
+        b"MThd\x00\x00\x00\x06\x00\x00\x00\x01\x01\xe0MTrk\x00\x00\x00\x04\x00\xff\x2f\x00",
+    )
+    .unwrap();
     let out = pianist(&["generate", s(&silent), "--out", s(&out_file)]);
     assert_clean_failure(&out, "silent.mid", &out_file);
     assert!(String::from_utf8_lossy(&out.stderr).contains("no notes"));
 
     let garbage = dir.path().join("beats.txt");
     std::fs::write(&garbage, "1.0\t1.0\tdb\nnot a beat line\n").unwrap();
-    assert_clean_failure(&pianist(&["generate", s(&good), "--beats", s(&garbage), "--out", s(&out_file)]), "beats.txt:2", &out_file);
+    assert_clean_failure(
+        &pianist(&[
+            "generate",
+            s(&good),
+            "--beats",
+            s(&garbage),
+            "--out",
+            s(&out_file),
+        ]),
+        "beats.txt:2",
+        &out_file,
+    );
 
     let backwards = dir.path().join("backwards.txt");
     std::fs::write(&backwards, "2.0\t2.0\tdb\n1.0\t1.0\tb\n").unwrap();
-    assert_clean_failure(&pianist(&["generate", s(&good), "--beats", s(&backwards), "--out", s(&out_file)]), "backwards", &out_file);
+    assert_clean_failure(
+        &pianist(&[
+            "generate",
+            s(&good),
+            "--beats",
+            s(&backwards),
+            "--out",
+            s(&out_file),
+        ]),
+        "backwards",
+        &out_file,
+    );
 
     let bad_model = dir.path().join("model.safetensors");
     std::fs::write(&bad_model, b"{\"not\": \"a model\"}").unwrap();
-    assert_clean_failure(&pianist(&["generate", s(&good), "--model", s(&bad_model), "--out", s(&out_file)]), "model.safetensors", &out_file);
+    assert_clean_failure(
+        &pianist(&[
+            "generate",
+            s(&good),
+            "--model",
+            s(&bad_model),
+            "--out",
+            s(&out_file),
+        ]),
+        "model.safetensors",
+        &out_file,
+    );
 
     let bad_npz = dir.path().join("model.npz");
     std::fs::write(&bad_npz, b"PK not really").unwrap();
     let spec = format!("chainer:{}", s(&bad_npz));
-    assert_clean_failure(&pianist(&["generate", s(&good), "--model", &spec, "--out", s(&out_file)]), "model.npz", &out_file);
+    assert_clean_failure(
+        &pianist(&[
+            "generate",
+            s(&good),
+            "--model",
+            &spec,
+            "--out",
+            s(&out_file),
+        ]),
+        "model.npz",
+        &out_file,
+    );
 
     let unwritable = dir.path().join("no/such/dir/out.json");
-    assert_clean_failure(&pianist(&["generate", s(&good), "--out", s(&unwritable)]), "out.json", &unwritable);
+    assert_clean_failure(
+        &pianist(&["generate", s(&good), "--out", s(&unwritable)]),
+        "out.json",
+        &unwritable,
+    );
 
     let unknown = dir.path().join("out.txt");
-    assert_clean_failure(&pianist(&["generate", s(&good), "--out", s(&unknown)]), "out.txt", &unknown);
+    assert_clean_failure(
+        &pianist(&["generate", s(&good), "--out", s(&unknown)]),
+        "out.txt",
+        &unknown,
+    );
 
     let people = dir.path().join("openpose");
     std::fs::create_dir(&people).unwrap();
-    std::fs::write(people.join("v_000000000000_keypoints.json"), "{\"people\": []}").unwrap();
-    std::fs::write(people.join("v_000000000001_keypoints.json"), "{\"people\": [{\"pose_keypoints_2d\": [1, 2]}]}").unwrap();
+    std::fs::write(
+        people.join("v_000000000000_keypoints.json"),
+        "{\"people\": []}",
+    )
+    .unwrap();
+    std::fs::write(
+        people.join("v_000000000001_keypoints.json"),
+        "{\"people\": [{\"pose_keypoints_2d\": [1, 2]}]}",
+    )
+    .unwrap();
     let model = dir.path().join("trained.safetensors");
     let spec = format!("{}={}", s(&good), s(&people));
-    let out = pianist(&["train", "--recording", &spec, "--epochs", "1", "--out", s(&model)]);
+    let out = pianist(&[
+        "train",
+        "--recording",
+        &spec,
+        "--epochs",
+        "1",
+        "--out",
+        s(&model),
+    ]);
     assert_clean_failure(&out, "no valid joints", &model);
 
     // An existing output survives a failed run.

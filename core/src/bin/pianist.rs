@@ -10,8 +10,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use pianist_core::dataset::{
-    image_plane_from, mean_absolute_error, mean_pose, model_mae, procedural_recording, read_motion_for,
-    recording_from_motion, style_presets, synthetic_piece, synthetic_recordings,
+    image_plane_from, mean_absolute_error, mean_pose, model_mae, procedural_recording,
+    read_motion_for, recording_from_motion, style_presets, synthetic_piece, synthetic_recordings,
 };
 use pianist_core::generate::{generate, GenerateOptions};
 use pianist_core::metric::Meter;
@@ -22,14 +22,20 @@ use pianist_core::notes::TrackSelection;
 use pianist_core::piece::{load_piece, Piece, PieceOptions};
 use pianist_core::procedural::{perform, Style};
 use pianist_core::skeleton::{CoordFrame, Pose};
-use pianist_core::train::{train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent};
+use pianist_core::train::{
+    train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
+};
 use pianist_core::window::MetricMode;
 
 #[path = "pianist/eval_cmd.rs"]
 mod eval_cmd;
 
 #[derive(Parser)]
-#[command(name = "pianist", version, about = "MIDI piano performance in, a 30 fps pianist skeleton out")]
+#[command(
+    name = "pianist",
+    version,
+    about = "MIDI piano performance in, a 30 fps pianist skeleton out"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -97,7 +103,11 @@ impl BeatArgs {
             }
         }
         Ok(PieceOptions {
-            selection: if self.first_instrument { TrackSelection::FirstInstrument } else { TrackSelection::All },
+            selection: if self.first_instrument {
+                TrackSelection::FirstInstrument
+            } else {
+                TrackSelection::All
+            },
             beats_file: self.beats.clone(),
             constant_tempo: self.tempo.map(|bpm| (bpm, meter)),
             no_metric: self.no_metric,
@@ -306,7 +316,19 @@ fn dedup_chain(chain: &[String]) -> String {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Generate { input, beats, model, generator, style, seed, coords, no_smooth, compat_2019, batch_norm_per_window, out } => {
+        Command::Generate {
+            input,
+            beats,
+            model,
+            generator,
+            style,
+            seed,
+            coords,
+            no_smooth,
+            compat_2019,
+            batch_norm_per_window,
+            out,
+        } => {
             let format = MotionFormat::from_path(&out)?;
             let mut options = beats.options()?;
             if compat_2019 {
@@ -320,13 +342,28 @@ fn run(cli: Cli) -> Result<()> {
                     if batch_norm_per_window {
                         model.net.batch_norm_per_window = true;
                     }
-                    let metric = if beats.no_metric || !model.header.config.metric_branch { MetricMode::Off } else { MetricMode::On };
-                    let gen = GenerateOptions { metric, smooth: !no_smooth, compat_2019, ..Default::default() };
+                    let metric = if beats.no_metric || !model.header.config.metric_branch {
+                        MetricMode::Off
+                    } else {
+                        MetricMode::On
+                    };
+                    let gen = GenerateOptions {
+                        metric,
+                        smooth: !no_smooth,
+                        compat_2019,
+                        ..Default::default()
+                    };
                     (generate(&model, &piece.frames, &gen), model.image_plane())
                 }
                 GeneratorKind::Procedural => {
                     let plane = pianist_core::skeleton::ImagePlane::default();
-                    let px = perform(&piece.performance.notes, &piece.beats, piece.frames.len(), &style.style(), seed);
+                    let px = perform(
+                        &piece.performance.notes,
+                        &piece.beats,
+                        piece.frames.len(),
+                        &style.style(),
+                        seed,
+                    );
                     (px.iter().map(|p| plane.to_normalized(p)).collect(), plane)
                 }
             };
@@ -335,7 +372,14 @@ fn run(cli: Cli) -> Result<()> {
                 Coords::Normalized => (CoordFrame::Normalized, poses),
                 Coords::Pixels => {
                     let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
-                    (CoordFrame::Pixels, if compat_2019 { px.iter().map(truncate_pixels).collect() } else { px })
+                    (
+                        CoordFrame::Pixels,
+                        if compat_2019 {
+                            px.iter().map(truncate_pixels).collect()
+                        } else {
+                            px
+                        },
+                    )
                 }
             };
             write_motion(&out, &piece.clip(&poses, frame, Some(plane)), Some(format))?;
@@ -355,7 +399,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval(args) if args.lopo.requested() => eval_cmd::run(&args.data, &args.lopo),
         Command::Eval(args) => run_eval(args),
         Command::Demo { out_dir } => run_demo(&out_dir),
-        Command::Bench { stream_steps, train_steps, rss_midi } => {
+        Command::Bench {
+            stream_steps,
+            train_steps,
+            rss_midi,
+        } => {
             let midi = rss_midi.unwrap_or_else(pianist_core::fast::bench::default_rss_midi);
             let rss_generate = if midi.exists() {
                 Some((std::env::current_exe()?, midi))
@@ -363,21 +411,56 @@ fn run(cli: Cli) -> Result<()> {
                 eprintln!("{}: not found; peak_rss_mb skipped", midi.display());
                 None
             };
-            let options =
-                pianist_core::fast::bench::BenchOptions { stream_steps, train_steps, rss_generate, ..Default::default() };
+            let options = pianist_core::fast::bench::BenchOptions {
+                stream_steps,
+                train_steps,
+                rss_generate,
+                ..Default::default()
+            };
             println!("{}", pianist_core::fast::bench::run_bench(&options));
             Ok(())
         }
         Command::ImportChainer { input, out } => {
             let model = PianistModel::load_spec(&format!("chainer:{}", input.display()))?;
             model.save(&out)?;
-            eprintln!("{}: imported ({} parameters); wrote {}", input.display(), model.parameter_count(), out.display());
+            eprintln!(
+                "{}: imported ({} parameters); wrote {}",
+                input.display(),
+                model.parameter_count(),
+                out.display()
+            );
             Ok(())
         }
-        Command::Render { motion, midi, beats, background, compare, fps, start_s, duration_s, out } => {
+        Command::Render {
+            motion,
+            midi,
+            beats,
+            background,
+            compare,
+            fps,
+            start_s,
+            duration_s,
+            out,
+        } => {
             let piece = load_piece(&midi, &beats.options()?)?;
-            let options = pianist_core::render::RenderOptions { fps, start_s, duration_s, background, progress: true, ..Default::default() };
-            eprintln!("{}", pianist_core::render::render_files(&motion, compare.as_deref(), &piece, &options, &out)?);
+            let options = pianist_core::render::RenderOptions {
+                fps,
+                start_s,
+                duration_s,
+                background,
+                progress: true,
+                ..Default::default()
+            };
+            eprintln!(
+                "{}",
+                pianist_core::render::render_files(
+                    &motion,
+                    compare.as_deref(),
+                    &piece,
+                    &options,
+                    &out
+                )?
+            );
             Ok(())
         }
     }
@@ -394,12 +477,19 @@ fn truncate_pixels(p: &Pose) -> Pose {
 }
 
 /// Loads every recording the data arguments name; returns recordings and their normalizations.
-fn load_data(data: &DataArgs) -> Result<(Vec<Recording>, Vec<pianist_core::skeleton::Normalization>)> {
+fn load_data(
+    data: &DataArgs,
+) -> Result<(Vec<Recording>, Vec<pianist_core::skeleton::Normalization>)> {
     let mut recordings = Vec::new();
     let mut norms = Vec::new();
-    let options = PieceOptions { no_metric: data.no_metric, ..Default::default() };
+    let options = PieceOptions {
+        no_metric: data.no_metric,
+        ..Default::default()
+    };
     for spec in &data.recordings {
-        let (midi, motion) = spec.split_once('=').with_context(|| format!("--recording '{spec}': expected MIDI=MOTION"))?;
+        let (midi, motion) = spec
+            .split_once('=')
+            .with_context(|| format!("--recording '{spec}': expected MIDI=MOTION"))?;
         let piece = load_piece(Path::new(midi), &options)?;
         let clip = read_motion_for(Path::new(motion), data.openpose_offset, data.min_confidence)?;
         let (rec, norm) = recording_from_motion(midi, &piece, &clip)?;
@@ -410,12 +500,18 @@ fn load_data(data: &DataArgs) -> Result<(Vec<Recording>, Vec<pianist_core::skele
     for (k, midi) in data.procedural_midi.iter().enumerate() {
         let piece = load_piece(midi, &options)?;
         let (style_name, style) = &styles[k % styles.len()];
-        let (rec, norm, _) = procedural_recording(&format!("{} ({style_name})", midi.display()), &piece, style, data.data_seed + k as u64);
+        let (rec, norm, _) = procedural_recording(
+            &format!("{} ({style_name})", midi.display()),
+            &piece,
+            style,
+            data.data_seed + k as u64,
+        );
         recordings.push(rec);
         norms.push(norm);
     }
     if data.synthetic > 0 {
-        let (mut recs, mut n) = synthetic_recordings(data.synthetic, data.synthetic_seconds, data.data_seed);
+        let (mut recs, mut n) =
+            synthetic_recordings(data.synthetic, data.synthetic_seconds, data.data_seed);
         if data.no_metric {
             for r in &mut recs {
                 for f in &mut r.frames {
@@ -435,8 +531,16 @@ fn load_data(data: &DataArgs) -> Result<(Vec<Recording>, Vec<pianist_core::skele
 fn run_train(args: TrainArgs) -> Result<()> {
     let (recordings, norms) = load_data(&args.data)?;
     let frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
-    eprintln!("training on {} recordings, {} frames ({:.1} min)", recordings.len(), frames, frames as f64 / 1800.0);
-    let model_config = ModelConfig { roll_channels: if args.hand_hint { 2 } else { 1 }, ..Default::default() };
+    eprintln!(
+        "training on {} recordings, {} frames ({:.1} min)",
+        recordings.len(),
+        frames,
+        frames as f64 / 1800.0
+    );
+    let model_config = ModelConfig {
+        roll_channels: if args.hand_hint { 2 } else { 1 },
+        ..Default::default()
+    };
     let config = TrainConfig {
         epochs: args.epochs,
         joint_only_epochs: args.joint_only_epochs,
@@ -444,28 +548,55 @@ fn run_train(args: TrainArgs) -> Result<()> {
         batch_size: args.batch_size,
         learning_rate: args.learning_rate,
         seed: args.seed,
-        metric: if args.data.no_metric { MetricModeSetting::Off } else { MetricModeSetting::On },
+        metric: if args.data.no_metric {
+            MetricModeSetting::Off
+        } else {
+            MetricModeSetting::On
+        },
         max_steps: args.max_steps,
         ..Default::default()
     };
     let mut start = PianistModel::new(model_config.clone(), &default_device().autodiff());
     start.header.image_plane = image_plane_from(&norms);
     let bar = ProgressBar::new(args.epochs as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:30} epoch {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]").expect("valid template"));
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} epoch {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
+        )
+        .expect("valid template"),
+    );
     let mut last: Option<EpochRecord> = None;
-    let (mut model, history) = train(Some(start), model_config, &recordings, &config, args.checkpoint_dir.as_deref(), &mut |event| match event {
-        TrainEvent::Step { step, steps_per_epoch, loss, frames_per_s, .. } => {
-            bar.set_message(format!("step {step}/{steps_per_epoch} loss {loss:.4} {frames_per_s:.0} frames/s"));
-        }
-        TrainEvent::Epoch(record) => {
-            bar.set_position(record.epoch as u64);
-            if !std::io::stderr().is_terminal() {
-                // No bar is drawn off a terminal: log a line per epoch instead.
-                eprintln!("epoch {} loss {:.4} joint MAE {:.4} {:.0} frames/s", record.epoch, record.loss, record.joint_mae, record.frames_per_s);
+    let (mut model, history) = train(
+        Some(start),
+        model_config,
+        &recordings,
+        &config,
+        args.checkpoint_dir.as_deref(),
+        &mut |event| match event {
+            TrainEvent::Step {
+                step,
+                steps_per_epoch,
+                loss,
+                frames_per_s,
+                ..
+            } => {
+                bar.set_message(format!(
+                    "step {step}/{steps_per_epoch} loss {loss:.4} {frames_per_s:.0} frames/s"
+                ));
             }
-            last = Some(record.clone());
-        }
-    })?;
+            TrainEvent::Epoch(record) => {
+                bar.set_position(record.epoch as u64);
+                if !std::io::stderr().is_terminal() {
+                    // No bar is drawn off a terminal: log a line per epoch instead.
+                    eprintln!(
+                        "epoch {} loss {:.4} joint MAE {:.4} {:.0} frames/s",
+                        record.epoch, record.loss, record.joint_mae, record.frames_per_s
+                    );
+                }
+                last = Some(record.clone());
+            }
+        },
+    )?;
     bar.finish();
     let last = history.last().cloned().or(last);
     model.header.description = format!(
@@ -482,16 +613,31 @@ fn run_train(args: TrainArgs) -> Result<()> {
     let csv = args.out.with_extension("loss.csv");
     write_loss_csv(&csv, &history)?;
     let png = args.out.with_extension("loss.png");
-    plot_loss(&png, &history).with_context(|| format!("{}: cannot draw the loss plot", png.display()))?;
-    eprintln!("{}; wrote {}, {}, {}", model.header.description, args.out.display(), csv.display(), png.display());
+    plot_loss(&png, &history)
+        .with_context(|| format!("{}: cannot draw the loss plot", png.display()))?;
+    eprintln!(
+        "{}; wrote {}, {}, {}",
+        model.header.description,
+        args.out.display(),
+        csv.display(),
+        png.display()
+    );
     Ok(())
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
     let model = PianistModel::load_spec(&args.model)?;
     let (recordings, _) = load_data(&args.data)?;
-    let metric = if args.data.no_metric || !model.header.config.metric_branch { MetricMode::Off } else { MetricMode::On };
-    let options = GenerateOptions { metric, smooth: false, ..Default::default() };
+    let metric = if args.data.no_metric || !model.header.config.metric_branch {
+        MetricMode::Off
+    } else {
+        MetricMode::On
+    };
+    let options = GenerateOptions {
+        metric,
+        smooth: false,
+        ..Default::default()
+    };
     let maes = model_mae(&model, &recordings, &options);
     let baseline = mean_pose(&recordings);
     println!("| recording | model MAE | mean-pose MAE |");
@@ -513,7 +659,8 @@ const DEMO_SEED: u64 = 2018;
 const DEMO_SECONDS: f64 = 30.0;
 
 fn run_demo(out_dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(out_dir).with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
     let composition = pianist_core::compose::compose(DEMO_SEED, DEMO_SECONDS);
     let midi_path = out_dir.join("demo.mid");
     let bytes = pianist_core::compose::to_midi_bytes(&composition);
@@ -526,8 +673,18 @@ fn run_demo(out_dir: &Path) -> Result<()> {
     let plane = model.image_plane();
     let pixels: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
     let out = out_dir.join("demo_motion.json");
-    write_motion(&out, &piece.clip(&pixels, CoordFrame::Pixels, Some(plane)), Some(MotionFormat::Json))?;
-    println!("wrote {} ({} frames of skeleton, generated in {:.2} s) for {}", out.display(), pixels.len(), elapsed, midi_path.display());
+    write_motion(
+        &out,
+        &piece.clip(&pixels, CoordFrame::Pixels, Some(plane)),
+        Some(MotionFormat::Json),
+    )?;
+    println!(
+        "wrote {} ({} frames of skeleton, generated in {:.2} s) for {}",
+        out.display(),
+        pixels.len(),
+        elapsed,
+        midi_path.display()
+    );
     Ok(())
 }
 
@@ -535,7 +692,11 @@ fn run_demo(out_dir: &Path) -> Result<()> {
 fn plot_loss(path: &Path, history: &[EpochRecord]) -> Result<()> {
     use plotters::prelude::*;
     // A font that ships inside the binary, so plots need no system fonts.
-    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT);
+    let _ = plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        epaint_default_fonts::UBUNTU_LIGHT,
+    );
     let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
     root.fill(&WHITE)?;
     let max_loss = history.iter().map(|r| r.loss).fold(1e-6, f64::max);
@@ -545,9 +706,16 @@ fn plot_loss(path: &Path, history: &[EpochRecord]) -> Result<()> {
         .x_label_area_size(36)
         .y_label_area_size(56)
         .build_cartesian_2d(1usize..history.len().max(2), 0.0..max_loss * 1.05)?;
-    chart.configure_mesh().x_desc("epoch").y_desc("loss").draw()?;
     chart
-        .draw_series(LineSeries::new(history.iter().map(|r| (r.epoch, r.loss)), &BLUE))?
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc("loss")
+        .draw()?;
+    chart
+        .draw_series(LineSeries::new(
+            history.iter().map(|r| (r.epoch, r.loss)),
+            &BLUE,
+        ))?
         .label("loss")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE));
     chart.configure_series_labels().border_style(BLACK).draw()?;
