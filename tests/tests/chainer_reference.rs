@@ -129,8 +129,11 @@ fn raw_smoothed_and_pixel_output_equal_the_authors() {
     check_raw_smoothed_pixels(false);
 }
 
-/// The full target (1e-4 on every row, silent stretches included): not met yet on
-/// song_wo_words (5.4e-4 in its silent opening). Run with `--ignored`.
+/// The full target (1e-4 on every row, silent stretches included): not met on
+/// song_wo_words (5.4e-4 in its 9 s silent opening). There the output rests on float rounding:
+/// the same network in float64 differs from the reference by 3.4e-4 and in float32 PyTorch by
+/// 9.1e-4 (`tests/reference/float64_forward.py song_wo_words`), so only the authors' exact
+/// float32 summation order would meet it. Run with `--ignored`.
 #[test]
 #[ignore = "known gap: song_wo_words' silent opening differs by 5.4e-4"]
 fn raw_output_equals_the_authors_on_every_row() {
