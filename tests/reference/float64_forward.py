@@ -2,7 +2,9 @@
 README's description in ../shared/data/skeleton-pianist-2019, and compares with their
 `raw_eval.npy` and, optionally, with our raw CSV output.
 
-It shows how far any correct implementation can agree with the reference: on a silent stretch
+With --per-window, BatchNorm uses each window's own statistics (what their script computes)
+and the comparison is with `raw_train.npy`. It shows how far any correct implementation can
+agree with the reference: on a silent stretch
 the network's output depends on float rounding, so even a float64 run differs there.
 
     python tests/reference/float64_forward.py song_wo_words [--frames 600] [--ours raw.csv]
@@ -21,12 +23,16 @@ import torch.nn.functional as F
 DATA = "../shared/data/skeleton-pianist-2019"
 
 
-def forward(model, windows, dtype):
+def forward(model, windows, dtype, per_window=False):
     t = lambda key: torch.tensor(model[key], dtype=dtype)
 
     def batch_norm(x, p):
         shape = (1, -1, 1, 1)
-        mean, var = t(p + "/avg_mean").reshape(shape), t(p + "/avg_var").reshape(shape)
+        if per_window:  # Chainer's train mode, one window per call: the window's own statistics
+            mean = x.mean(dim=(2, 3), keepdim=True)
+            var = ((x - mean) ** 2).mean(dim=(2, 3), keepdim=True)
+        else:
+            mean, var = t(p + "/avg_mean").reshape(shape), t(p + "/avg_var").reshape(shape)
         gamma, beta = t(p + "/gamma").reshape(shape), t(p + "/beta").reshape(shape)
         return (x - mean) / torch.sqrt(var + 2e-5) * gamma + beta
 
@@ -56,9 +62,11 @@ def forward(model, windows, dtype):
 
 def report(label, a, b, silent):
     diff = np.abs(a - b).max(axis=1)
+    # Rows whose window is silent, or was silent within the last 5 s (the LSTM carries it).
+    settled = np.convolve(silent.astype(float), np.ones(150), mode="full")[: len(silent)] == 0
     print(
         f"{label}: max {diff.max():.2e} (frame {diff.argmax() + 30}); "
-        f"on windows with notes {diff[~silent].max() if (~silent).any() else 0:.2e}; "
+        f"away from silent windows {diff[settled].max() if settled.any() else 0:.2e}; "
         f"rows over 1e-4: {(diff > 1e-4).sum()}"
     )
 
@@ -68,18 +76,23 @@ def main():
     parser.add_argument("piece")
     parser.add_argument("--frames", type=int, default=600)
     parser.add_argument("--ours")
+    parser.add_argument(
+        "--per-window", action="store_true", help="BatchNorm on each window's statistics, vs raw_train.npy"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     model = np.load(f"{DATA}/model.npz")
     roll = np.load(f"{DATA}/reference/{args.piece}/pianoroll.npy").astype(np.float64)
-    reference = np.load(f"{DATA}/reference/{args.piece}/raw_eval.npy").astype(np.float64)
+    target = "raw_train" if args.per_window else "raw_eval"
+    reference = np.load(f"{DATA}/reference/{args.piece}/{target}.npy").astype(np.float64)
     count = min(roll.shape[1] - 60, args.frames)
     windows = np.stack([roll[:, k : k + 60] for k in range(count)])
     silent = windows.sum(axis=(1, 2)) == 0
     reference = reference[:count]
-    f64 = forward(model, windows, torch.float64)
+    f64 = forward(model, windows, torch.float64, args.per_window)
     report("float64 vs reference", f64, reference, silent)
-    report("float32 vs reference", forward(model, windows, torch.float32), reference, silent)
+    f32 = forward(model, windows, torch.float32, args.per_window)
+    report("float32 vs reference", f32, reference, silent)
     if args.ours:
         rows = list(csv.reader(open(args.ours)))[1:]
         ours = np.array([[float(v) for v in r[3:]] for r in rows[30 : 30 + count]])

@@ -204,7 +204,11 @@ fn check_raw_smoothed_pixels(every_row: bool) {
 
 /// Measured: Bach 3.5e-4, Mozart 2.3e-4, Beethoven 1.06e-3, song_wo_words 4.4e-3 (frame 406,
 /// soon after its silent opening, where the authors' output rests on rounding noise). The
-/// issue's 1e-3 is not met on two pieces yet. Run with `--ignored`.
+/// issue's 1e-3 is not met on two pieces. An independent PyTorch run of the same semantics
+/// (each window's own mean and biased variance, eps 2e-5) lands as far from `raw_train.npy`,
+/// in float64 and float32 alike: Beethoven 1.07e-3 (frame 2100), song_wo_words 3.7e-3
+/// (`tests/reference/float64_forward.py PIECE --per-window`); the gap is in how the reference
+/// was computed, not in summation order. Run with `--ignored`.
 #[test]
 #[ignore = "known gap: per-window BatchNorm differs by up to 4.4e-3 after silent stretches"]
 fn per_window_batch_norm_equals_what_the_authors_script_computes() {
