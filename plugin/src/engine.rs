@@ -94,12 +94,9 @@ fn model(spec: &str, shared: &Arc<Shared>) -> Result<(Generator, String), String
             return Ok((Generator::Model(model.clone()), model_label(spec)));
         }
     }
-    let loaded = if spec.is_empty() {
-        PianistModel::try_embedded_default()
-    } else {
-        PianistModel::load_spec(spec)
-    };
-    let loaded = loaded.map_err(|e| format!("{e}; using the procedural performer"));
+    // An empty model field means the embedded default.
+    let loaded = PianistModel::load_spec(if spec.is_empty() { "embedded" } else { spec })
+        .map_err(|e| format!("{e}; using the procedural performer"));
     let model = Arc::new(loaded?);
     *cache = Some((spec.to_owned(), model.clone()));
     Ok((Generator::Model(model), model_label(spec)))

@@ -192,22 +192,30 @@ impl Worker {
                 std::thread::park_timeout(IDLE_SLEEP);
                 continue;
             }
-            let mut handled = 0;
-            while let Some(record) = self.receiver.recv() {
-                self.handle(&record);
-                handled += 1;
-                if stop.load(Ordering::Relaxed) || handled >= 64 {
-                    break;
-                }
-            }
-            self.shared
-                .status
-                .queue_dropped
-                .store(self.drops_base + self.receiver.dropped(), Ordering::Relaxed);
+            let handled =
+                self.handle_queued(|handled| handled < 64 && !stop.load(Ordering::Relaxed));
             if handled == 0 {
                 std::thread::park_timeout(IDLE_SLEEP);
             }
         }
+    }
+
+    /// Handles queued records while `more(handled so far)` holds, then publishes the drop count;
+    /// returns how many it handled.
+    fn handle_queued(&mut self, more: impl Fn(usize) -> bool) -> usize {
+        let mut handled = 0;
+        while more(handled) {
+            let Some(record) = self.receiver.recv() else {
+                break;
+            };
+            self.handle(&record);
+            handled += 1;
+        }
+        self.shared
+            .status
+            .queue_dropped
+            .store(self.drops_base + self.receiver.dropped(), Ordering::Relaxed);
+        handled
     }
 
     /// Handles the records still queued (within `DRAIN_ON_STOP`) and flushes outputs before the
@@ -215,12 +223,7 @@ impl Worker {
     fn finish(&mut self) {
         let started = Instant::now();
         if !stalled() {
-            while started.elapsed() < DRAIN_ON_STOP {
-                let Some(record) = self.receiver.recv() else {
-                    break;
-                };
-                self.handle(&record);
-            }
+            self.handle_queued(|_| started.elapsed() < DRAIN_ON_STOP);
         }
         if let Some(stream) = self.jsonl.as_mut() {
             let _ = stream.writer.flush();

@@ -97,6 +97,18 @@ fn build_plugin() -> PathBuf {
     copy
 }
 
+/// Reads `get()` every 20 ms until `done` holds on it or the deadline passes; returns the last.
+fn poll_until<T>(get: impl Fn() -> Vec<T>, done: impl Fn(&[T]) -> bool) -> Vec<T> {
+    let start = Instant::now();
+    loop {
+        let items = get();
+        if done(&items) || start.elapsed() > DEADLINE {
+            return items;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Removes the plugin and model copies of earlier test processes that have ended (a plugin
 /// copy is ~80 MB), so repeated runs do not fill the disk.
 fn remove_stale_copies(dir: &Path) {
@@ -710,26 +722,12 @@ impl OscListener {
 
     /// Waits until `done(statuses)` holds or the deadline passes; returns the statuses.
     pub fn wait_statuses(&self, done: impl Fn(&[StatusMessage]) -> bool) -> Vec<StatusMessage> {
-        let start = Instant::now();
-        loop {
-            let statuses = self.statuses();
-            if done(&statuses) || start.elapsed() > DEADLINE {
-                return statuses;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        poll_until(|| self.statuses(), done)
     }
 
     /// Waits until `done(frames)` holds or the deadline passes; returns the frames.
     pub fn wait_for(&self, done: impl Fn(&[SkeletonFrame]) -> bool) -> Vec<SkeletonFrame> {
-        let start = Instant::now();
-        loop {
-            let frames = self.frames();
-            if done(&frames) || start.elapsed() > DEADLINE {
-                return frames;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        poll_until(|| self.frames(), done)
     }
 
     /// Waits until no new frame arrived for a while (the worker has drained its queue).
