@@ -1,5 +1,6 @@
 //! Offline generation: a whole piece's frames in, one pose per frame out.
 
+use crate::chainer_forward::ChainerNet;
 use crate::fast::{generate_raw_threads, FastNet};
 use crate::frames::FrameInput;
 use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
@@ -52,30 +53,27 @@ impl Default for GenerateOptions {
 ///
 /// Runs on the fast path ([`crate::fast::generate_raw`]) when it supports the model, else on
 /// burn ([`run_model_burn`]); both give the same numbers to 1e-5 on the models this project
-/// trains. `compat_2019` stays on burn.
-///
-/// NOTE: why compat mode stays on burn. On the authors' model (larger weights) the fast path's
-/// per-frame features differ from burn's by up to 2.5e-5 (float summation order; burn's is
-/// evidently closer to Chainer's). The LSTM amplifies that after long silent stretches to
-/// 1.3e-4 against the authors' outputs (song_wo_words, frame 268) where burn stays near 1e-5,
-/// and compat mode exists to reproduce those outputs.
+/// trains. `compat_2019` and per-window BatchNorm run in Chainer's float32 order
+/// ([`ChainerNet`]), which reproduces the authors' outputs to rounding, when the model has no
+/// metric branch (the authors' network has none), else on burn.
 pub fn run_model(
     model: &PianistModel,
     frames: &[FrameInput],
     range: std::ops::Range<usize>,
     options: &GenerateOptions,
 ) -> Vec<Pose> {
-    if options.compat_2019 {
-        return run_model_burn(model, frames, range, options);
+    let threads = match options.threads {
+        0 => std::thread::available_parallelism().map_or(1, usize::from),
+        n => n,
+    };
+    if options.compat_2019 || model.net.batch_norm_per_window {
+        return match ChainerNet::from_model(model, false) {
+            Ok(net) => net.generate_raw(frames, range, threads),
+            Err(_) => run_model_burn(model, frames, range, options),
+        };
     }
     match FastNet::from_model(model) {
-        Ok(net) => {
-            let threads = match options.threads {
-                0 => std::thread::available_parallelism().map_or(1, usize::from),
-                n => n,
-            };
-            generate_raw_threads(&net, frames, range, options.metric, threads)
-        }
+        Ok(net) => generate_raw_threads(&net, frames, range, options.metric, threads),
         Err(_) => run_model_burn(model, frames, range, options),
     }
 }

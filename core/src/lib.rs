@@ -5,6 +5,7 @@
 //! knows nothing of plugins: the plugin and the `pianist` command line both drive it.
 
 pub mod chainer;
+pub mod chainer_forward;
 pub mod compose;
 pub mod dataset;
 pub mod engine;

@@ -115,32 +115,12 @@ fn piano_roll_equals_the_authors() {
     }
 }
 
-/// Frames whose window and the 60 frames before are all silent: there the LSTM runs on a
-/// constant input and float32 rounding differences from the authors' summation order grow in
-/// a transient (song_wo_words' 9.4 s silent opening: up to 5.4e-4 at frames 39-67).
-fn in_silent_stretch(frames: &[pianist_core::frames::FrameInput], f: usize) -> bool {
-    let lo = f.saturating_sub(90);
-    let hi = (f + 30).min(frames.len());
-    frames[lo..hi].iter().all(|fr| fr.keys_down.is_empty())
-}
-
+/// Raw output on every row (silent stretches included) to 1e-4, the 7-frame smoothing and the
+/// truncated pixels. Measured with Chainer's float32 order (`chainer_forward`): Bach 5.8e-6,
+/// Beethoven 2.2e-5, Mozart 8.1e-6, song_wo_words 6.8e-5 (frame 45, in its silent opening,
+/// where an order-agnostic float64 run is 3.4e-4 away).
 #[test]
 fn raw_smoothed_and_pixel_output_equal_the_authors() {
-    check_raw_smoothed_pixels(false);
-}
-
-/// The issue's full target (1e-4 on every row, silent stretches included): not met on
-/// song_wo_words (5.4e-4 in its 9 s silent opening). There the output rests on float rounding:
-/// the same network in float64 differs from the reference by 3.4e-4 and in float32 PyTorch by
-/// 9.1e-4 (`tests/reference/float64_forward.py song_wo_words`), so only the authors' exact
-/// float32 summation order would meet it. Run with `--ignored`.
-#[test]
-#[ignore = "known gap: song_wo_words' silent opening differs by 5.4e-4"]
-fn raw_output_equals_the_authors_on_every_row() {
-    check_raw_smoothed_pixels(true);
-}
-
-fn check_raw_smoothed_pixels(every_row: bool) {
     let Some(dir) = data_dir() else { return };
     let model =
         PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
@@ -156,17 +136,11 @@ fn check_raw_smoothed_pixels(every_row: bool) {
         let raw = generate(&model, &piece.frames, &raw_options);
         let (shape, expected) = npy(&reference.join("raw_eval.npy"));
         assert_eq!(shape, [n as u64 - 60, 16]);
-        let silent = |f: usize| !every_row && in_silent_stretch(&piece.frames, f);
-        let (diff, frame) = max_diff(&raw, &expected, silent);
+        let (diff, frame) = max_diff(&raw, &expected, |_| false);
         eprintln!("{name}: raw max abs diff {diff:e} (frame {frame})");
         assert!(
             diff < 1e-4,
             "{name}: raw differs by {diff} at frame {frame}"
-        );
-        let (diff, frame) = max_diff(&raw, &expected, |_| false);
-        assert!(
-            diff < 1e-3,
-            "{name}: raw differs by {diff} at frame {frame} (silent stretches included)"
         );
 
         // The authors' 7-frame zero-padded smoothing over the frames their script covers.
@@ -174,9 +148,7 @@ fn check_raw_smoothed_pixels(every_row: bool) {
         let inner = smooth_zero_padded(&raw[30..n - 30], COMPAT_2019_SMOOTH_HALF_WIDTH);
         smooth[30..n - 30].copy_from_slice(&inner);
         let (_, expected) = npy(&reference.join("smoothed_eval.npy"));
-        let (diff, frame) = max_diff(&smooth, &expected, |f| {
-            !every_row && in_silent_stretch(&piece.frames, f)
-        });
+        let (diff, frame) = max_diff(&smooth, &expected, |_| false);
         eprintln!("{name}: smoothed max abs diff {diff:e} (frame {frame})");
         assert!(
             diff < 1e-4,
@@ -202,15 +174,12 @@ fn check_raw_smoothed_pixels(every_row: bool) {
     }
 }
 
-/// Measured: Bach 3.5e-4, Mozart 2.3e-4, Beethoven 1.06e-3, song_wo_words 4.4e-3 (frame 406,
-/// soon after its silent opening, where the authors' output rests on rounding noise). The
-/// issue's 1e-3 is not met on two pieces. An independent PyTorch run of the same semantics
-/// (each window's own mean and biased variance, eps 2e-5) lands as far from `raw_train.npy`,
-/// in float64 and float32 alike: Beethoven 1.07e-3 (frame 2100), song_wo_words 3.7e-3
-/// (`tests/reference/float64_forward.py PIECE --per-window`); the gap is in how the reference
-/// was computed, not in summation order. Run with `--ignored`.
+/// What the authors' script really computes (Chainer's train mode: BatchNorm on each window's
+/// own statistics) to 1e-3 outside silent windows, as the issue asks, and to 1e-4 on every row.
+/// Measured: Bach 1.7e-5, Beethoven 2.2e-5, Mozart 2.3e-6, song_wo_words 5e-5 on every row.
+/// Before NumPy's summation order was followed, Beethoven was 1.06e-3 and song_wo_words 4.4e-3
+/// away: a quiet window's variance nearly cancels, so its float32 rounding shows.
 #[test]
-#[ignore = "known gap: per-window BatchNorm differs by up to 4.4e-3 after silent stretches"]
 fn per_window_batch_norm_equals_what_the_authors_script_computes() {
     let Some(dir) = data_dir() else { return };
     let mut model =
@@ -229,8 +198,8 @@ fn per_window_batch_norm_equals_what_the_authors_script_computes() {
             },
         );
         let (_, expected) = npy(&reference.join("raw_train.npy"));
-        // Silent windows normalize rounding noise (variance ~0): skip them, and the frames after
-        // one while the LSTM state still carries it (5 s).
+        // A silent window's variance is rounding noise; skip those rows and the 5 s after one
+        // while the LSTM still carries it, for the issue's bound.
         let silent: Vec<bool> = (0..piece.frames.len())
             .map(|f| {
                 (f.saturating_sub(30)..(f + 30).min(piece.frames.len()))
@@ -239,12 +208,18 @@ fn per_window_batch_norm_equals_what_the_authors_script_computes() {
             .collect();
         let skip = |f: usize| silent[f.saturating_sub(150)..=f].iter().any(|&s| s);
         let (diff, frame) = max_diff(&raw, &expected, skip);
-        eprintln!("{name}: per-window BatchNorm max abs diff {diff:e} (frame {frame})");
-        // The issue asks 1e-3; Beethoven reaches 1.06e-3 at frame 2100 (a near-silent window:
-        // its variance is tiny, so rounding noise is normalized up). Known gap, reported.
+        eprintln!("{name}: per-window BatchNorm max abs diff {diff:e} outside silent windows (frame {frame})");
         assert!(
-            diff < 2e-3,
+            diff < 1e-3,
             "{name}: per-window output differs by {diff} at frame {frame}"
+        );
+        let (diff, frame) = max_diff(&raw, &expected, |_| false);
+        eprintln!(
+            "{name}: per-window BatchNorm max abs diff {diff:e} on every row (frame {frame})"
+        );
+        assert!(
+            diff < 1e-4,
+            "{name}: per-window output differs by {diff} at frame {frame} (every row)"
         );
     }
 }

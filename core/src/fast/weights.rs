@@ -240,7 +240,7 @@ pub struct FastNet {
 }
 
 /// A tensor's values after checking its shape.
-fn values<const D: usize>(
+pub(crate) fn values<const D: usize>(
     t: Tensor<D>,
     name: &str,
     expected: [usize; D],
@@ -257,7 +257,7 @@ fn values<const D: usize>(
 }
 
 /// A linear layer as (`[in][out]` row-major weight, bias).
-fn linear(
+pub(crate) fn linear(
     l: &Linear,
     name: &str,
     input: usize,
@@ -284,7 +284,11 @@ fn transposed(w: &[f32], input: usize, output: usize) -> Vec<f32> {
 
 /// A convolution's (`[out][in][kh][kw]` weight, bias) after checking it is the plain
 /// stride-1, unpadded, ungrouped convolution the network uses.
-fn conv(c: &Conv2d, name: &str, shape: [usize; 4]) -> Result<(Vec<f32>, Vec<f32>), FastError> {
+pub(crate) fn conv(
+    c: &Conv2d,
+    name: &str,
+    shape: [usize; 4],
+) -> Result<(Vec<f32>, Vec<f32>), FastError> {
     if c.stride != [1, 1]
         || c.dilation != [1, 1]
         || c.groups != 1
