@@ -328,6 +328,9 @@ impl ChainerNet {
                 sizes.conv1_rows,
                 &mut conv1,
             );
+            if !self.per_window {
+                self.activate_strip(&mut conv1, sizes.conv1_rows * width);
+            }
             let mut feats = vec![0.0f32; n * features];
             let threads = threads.clamp(1, n);
             let per_thread = n.div_ceil(threads);
@@ -352,6 +355,17 @@ impl ChainerNet {
             start += n;
         }
         out
+    }
+
+    /// Eval-mode `bn_1` and leaky ReLU are the same for every window: applied once to the
+    /// strip's `[channel][plane]` conv_1 output.
+    fn activate_strip(&self, conv1: &mut [f32], plane: usize) {
+        for (c, values) in conv1.chunks_exact_mut(plane).enumerate() {
+            let affine = self.affine(self.norm1.as_ref(), c, Map::EMPTY);
+            for v in values {
+                *v = leaky(affine.apply(*v));
+            }
+        }
     }
 
     /// A valid 5x5 convolution of `[in][rows][stride]` into `[out][out_rows][stride]`: each
@@ -385,7 +399,8 @@ impl ChainerNet {
         }
     }
 
-    /// The roll feature of window `k` of a strip whose `conv_1` output is `conv1`.
+    /// The roll feature of window `k` of a strip whose `conv_1` output is `conv1` (already
+    /// through eval-mode `bn_1` unless BatchNorm is per window).
     fn window_features(
         &self,
         conv1: &[f32],
@@ -395,26 +410,21 @@ impl ChainerNet {
         feature: &mut [f32],
     ) {
         let z = self.sizes();
-        // bn_1, leaky ReLU and the first pool over the window's conv_1 columns k .. k + 56.
+        let pooled1 = z.pool1_rows * z.pool1_cols;
         for c in 0..self.conv1.outputs {
-            let plane = &conv1[c * z.conv1_rows * stride..];
-            let at = |r: usize, col: usize| plane[r * stride + k + col];
-            let (mean, inv_std) =
-                self.stats(self.norm1.as_ref(), c, z.conv1_rows, z.conv1_cols, at);
-            let dst =
-                &mut s.pool1[c * z.pool1_rows * z.pool1_cols..][..z.pool1_rows * z.pool1_cols];
-            pool_normalized(
-                self.norm1.as_ref(),
-                c,
-                mean,
-                inv_std,
-                z.conv1_rows,
-                z.conv1_cols,
-                self.pool1,
-                at,
-                dst,
-                z.pool1_cols,
-            );
+            // The window's conv_1 columns k .. k + 56.
+            let map = Map {
+                data: &conv1[c * z.conv1_rows * stride + k..],
+                stride,
+                rows: z.conv1_rows,
+                cols: z.conv1_cols,
+            };
+            // Eval mode activated the strip once (`activate_strip`).
+            let affine = self
+                .per_window
+                .then(|| self.affine(self.norm1.as_ref(), c, map));
+            let dst = &mut s.pool1[c * pooled1..][..pooled1];
+            pool_channel(map, affine, self.pool1, dst, z.pool1_cols);
         }
         self.convolve(
             &self.conv2,
@@ -424,26 +434,17 @@ impl ChainerNet {
             z.conv2_rows,
             &mut s.conv2,
         );
-        let plane_len = z.conv2_rows * z.pool1_cols;
-        let pooled = z.pool2_rows * z.pool2_cols;
+        let pooled2 = z.pool2_rows * z.pool2_cols;
         for c in 0..self.conv2.outputs {
-            let plane = &s.conv2[c * plane_len..];
-            let at = |r: usize, col: usize| plane[r * z.pool1_cols + col];
-            let (mean, inv_std) =
-                self.stats(self.norm2.as_ref(), c, z.conv2_rows, z.conv2_cols, at);
-            let dst = &mut s.flat[c * pooled..][..pooled];
-            pool_normalized(
-                self.norm2.as_ref(),
-                c,
-                mean,
-                inv_std,
-                z.conv2_rows,
-                z.conv2_cols,
-                self.pool2,
-                at,
-                dst,
-                z.pool2_cols,
-            );
+            let map = Map {
+                data: &s.conv2[c * z.conv2_rows * z.pool1_cols..],
+                stride: z.pool1_cols,
+                rows: z.conv2_rows,
+                cols: z.conv2_cols,
+            };
+            let affine = Some(self.affine(self.norm2.as_ref(), c, map));
+            let dst = &mut s.flat[c * pooled2..][..pooled2];
+            pool_channel(map, affine, self.pool2, dst, z.pool2_cols);
         }
         self.linear1.apply(&s.flat, feature, self.fma);
         for v in feature.iter_mut() {
@@ -451,37 +452,86 @@ impl ChainerNet {
         }
     }
 
-    /// Channel `c`'s (mean, 1 / std): the running averages, or (per window) NumPy's
-    /// `x.mean()` and `x.var()` over the map: float32 sums pixel by pixel in row order.
-    fn stats(
-        &self,
-        norm: Option<&Norm>,
-        c: usize,
-        rows: usize,
-        cols: usize,
-        at: impl Fn(usize, usize) -> f32,
-    ) -> (f32, f32) {
-        let Some(n) = norm else { return (0.0, 1.0) };
-        if !self.per_window {
-            return (n.avg_mean[c], n.eval_inv_std[c]);
-        }
-        let count = (rows * cols) as f32;
-        let mut sum = 0.0f32;
-        for r in 0..rows {
-            for col in 0..cols {
-                sum += at(r, col);
+    /// Channel `c`'s BatchNorm: the running averages, or (per window) NumPy's `x.mean()` and
+    /// `x.var()` of the map, float32 sums pixel by pixel in row order.
+    fn affine(&self, norm: Option<&Norm>, c: usize, map: Map) -> Affine {
+        let Some(n) = norm else {
+            return Affine::IDENTITY;
+        };
+        let (mean, inv_std) = if self.per_window {
+            let count = (map.rows * map.cols) as f32;
+            let mut sum = 0.0f32;
+            for r in 0..map.rows {
+                for &x in map.row(r) {
+                    sum += x;
+                }
             }
-        }
-        let mean = sum / count;
-        let mut squares = 0.0f32;
-        for r in 0..rows {
-            for col in 0..cols {
-                let d = at(r, col) - mean;
-                squares += d * d;
+            let mean = sum / count;
+            let mut squares = 0.0f32;
+            for r in 0..map.rows {
+                for &x in map.row(r) {
+                    let d = x - mean;
+                    squares += d * d;
+                }
             }
+            let var = squares / count + n.eps;
+            (mean, var.powf(-0.5))
+        } else {
+            (n.avg_mean[c], n.eval_inv_std[c])
+        };
+        Affine {
+            gamma: n.gamma[c],
+            beta: n.beta[c],
+            mean,
+            inv_std,
         }
-        let var = squares / count + n.eps;
-        (mean, var.powf(-0.5))
+    }
+}
+
+/// A `rows x cols` map in a buffer with row stride `stride`, starting at `data[0]`.
+#[derive(Clone, Copy)]
+struct Map<'a> {
+    data: &'a [f32],
+    stride: usize,
+    rows: usize,
+    cols: usize,
+}
+
+impl Map<'_> {
+    /// No pixels (for the eval-mode statistics, which do not look at the map).
+    const EMPTY: Map<'static> = Map {
+        data: &[],
+        stride: 0,
+        rows: 0,
+        cols: 0,
+    };
+
+    fn row(&self, r: usize) -> &[f32] {
+        &self.data[r * self.stride..][..self.cols]
+    }
+}
+
+/// One channel's BatchNorm, `gamma * ((x - mean) * inv_std) + beta` with Chainer's rounding.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Affine {
+    gamma: f32,
+    beta: f32,
+    mean: f32,
+    inv_std: f32,
+}
+
+impl Affine {
+    /// No BatchNorm: every step is exact, so `apply(x) == x`.
+    const IDENTITY: Affine = Affine {
+        gamma: 1.0,
+        beta: 0.0,
+        mean: 0.0,
+        inv_std: 1.0,
+    };
+
+    #[inline]
+    fn apply(self, x: f32) -> f32 {
+        self.gamma * ((x - self.mean) * self.inv_std) + self.beta
     }
 }
 
@@ -494,37 +544,24 @@ fn leaky(x: f32) -> f32 {
     }
 }
 
-/// BatchNorm (`gamma * ((x - mean) * inv_std) + beta`, Chainer's rounding), leaky ReLU and a
-/// ceil-mode max pool of one `rows x cols` map into `dst` (`[pooled row][out_cols]`).
-#[allow(clippy::too_many_arguments)]
-fn pool_normalized(
-    norm: Option<&Norm>,
-    c: usize,
-    mean: f32,
-    inv_std: f32,
-    rows: usize,
-    cols: usize,
+/// BatchNorm and leaky ReLU (unless `affine` is `None`: the map is activated already), then a
+/// ceil-mode `[kh, kw]` max pool of one map into `dst` (`[pooled row][out_cols]`).
+fn pool_channel(
+    map: Map,
+    affine: Option<Affine>,
     [kh, kw]: [usize; 2],
-    at: impl Fn(usize, usize) -> f32,
     dst: &mut [f32],
     out_cols: usize,
 ) {
-    let value = |r: usize, col: usize| {
-        let x = at(r, col);
-        leaky(match norm {
-            Some(n) => n.gamma[c] * ((x - mean) * inv_std) + n.beta[c],
-            None => x,
-        })
-    };
     for (pr, dst_row) in dst.chunks_exact_mut(out_cols).enumerate() {
-        for (pc, d) in dst_row.iter_mut().enumerate() {
-            let mut m = f32::NEG_INFINITY;
-            for r in pr * kh..((pr + 1) * kh).min(rows) {
-                for col in pc * kw..((pc + 1) * kw).min(cols) {
-                    m = m.max(value(r, col));
+        dst_row.fill(f32::NEG_INFINITY);
+        for r in pr * kh..((pr + 1) * kh).min(map.rows) {
+            for (d, block) in dst_row.iter_mut().zip(map.row(r).chunks(kw)) {
+                match affine {
+                    Some(a) => block.iter().for_each(|&x| *d = d.max(leaky(a.apply(x)))),
+                    None => block.iter().for_each(|&x| *d = d.max(x)),
                 }
             }
-            *d = m;
         }
     }
 }
@@ -654,21 +691,39 @@ impl pulp::WithSimd for Taps<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, simd: S) {
-        let Taps { acc, input, taps } = self;
-        let (head, tail) = S::as_mut_simd_f32s(acc);
+        match self.taps.len() {
+            1 => self.run::<S, 1>(simd),
+            KERNEL => self.run::<S, KERNEL>(simd),
+            _ => self.run_scalar(0),
+        }
+    }
+}
+
+impl Taps<'_> {
+    /// `N` taps over the vector part, then the scalar tail.
+    #[inline(always)]
+    fn run<S: pulp::Simd, const N: usize>(self, simd: S) {
+        let (head, _) = S::as_mut_simd_f32s(self.acc);
         let vectors = head.len();
+        let shifted: [&[S::f32s]; N] =
+            std::array::from_fn(|t| &S::as_simd_f32s(&self.input[t..]).0[..vectors]);
+        let weights: [S::f32s; N] = std::array::from_fn(|t| simd.splat_f32s(self.taps[t]));
         for (i, a) in head.iter_mut().enumerate() {
             let mut v = *a;
-            for (t, &w) in taps.iter().enumerate() {
-                let x = S::as_simd_f32s(&input[t..]).0[i];
-                v = simd.mul_add_f32s(x, simd.splat_f32s(w), v);
+            for t in 0..N {
+                v = simd.mul_add_f32s(shifted[t][i], weights[t], v);
             }
             *a = v;
         }
-        let first = vectors * S::F32_LANES;
-        for (i, a) in tail.iter_mut().enumerate() {
-            for (t, &w) in taps.iter().enumerate() {
-                *a = input[first + i + t].mul_add(w, *a);
+        self.run_scalar(vectors * S::F32_LANES);
+    }
+
+    /// Outputs `first..` one at a time.
+    #[inline(always)]
+    fn run_scalar(self, first: usize) {
+        for (x, a) in self.acc.iter_mut().enumerate().skip(first) {
+            for (t, &w) in self.taps.iter().enumerate() {
+                *a = self.input[x + t].mul_add(w, *a);
             }
         }
     }
@@ -713,9 +768,15 @@ mod tests {
             ..ModelConfig::default()
         });
         let net = ChainerNet::from_model(&model, true).unwrap();
-        let (mean, inv_std) = net.stats(net.norm1.as_ref(), 0, 4, 4, |_, _| 1.0);
-        assert_eq!(mean, 1.0);
-        assert_eq!(inv_std, net.norm1.as_ref().unwrap().eps.powf(-0.5));
+        let map = Map {
+            data: &[1.0; 16],
+            stride: 4,
+            rows: 4,
+            cols: 4,
+        };
+        let affine = net.affine(net.norm1.as_ref(), 0, map);
+        assert_eq!(affine.mean, 1.0);
+        assert_eq!(affine.inv_std, net.norm1.as_ref().unwrap().eps.powf(-0.5));
     }
 
     #[test]

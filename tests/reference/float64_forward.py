@@ -3,9 +3,11 @@ README's description in ../shared/data/skeleton-pianist-2019, and compares with 
 `raw_eval.npy` and, optionally, with our raw CSV output.
 
 With --per-window, BatchNorm uses each window's own statistics (what their script computes)
-and the comparison is with `raw_train.npy`. It shows how far any correct implementation can
-agree with the reference: on a silent stretch
-the network's output depends on float rounding, so even a float64 run differs there.
+and the comparison is with `raw_train.npy`. It shows how far an implementation that ignores
+Chainer's float32 order lands: 3.4e-4 in song_wo_words' silent opening (eval), 1.07e-3 on
+Beethoven and 3.7e-3 on song_wo_words per window, in float64 as in float32. That is why
+`core/src/chainer_forward.rs` follows Chainer's order (`chainer3_forward.py` reproduces the
+reference bit for bit).
 
     python tests/reference/float64_forward.py song_wo_words [--frames 600] [--ours raw.csv]
 

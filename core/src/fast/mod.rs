@@ -17,7 +17,8 @@
 //! The matrix products run on the `gemm` crate (runtime-dispatched AVX2/FMA or AVX-512); the
 //! streaming step sticks to gemm's dot-product and matrix-vector kernels, which neither pack
 //! nor allocate. Training stays on burn; models whose BatchNorm uses per-window statistics
-//! (`batch_norm_per_window`) cannot fold and are refused, so callers fall back to burn.
+//! (`batch_norm_per_window`) cannot fold and are refused: offline they run on
+//! [`crate::chainer_forward`] (or burn when they have a metric branch), live on burn.
 
 pub mod bench;
 mod columns;
