@@ -7,13 +7,19 @@
 //! - anticipation: a score supplies the future (the paper's anticipation), and the model runs
 //!   2 frames ahead of the played frame so the centered smoother still gives zero latency;
 //! - procedural: the procedural performer, causal, zero latency, no model.
+//!
+//! Models with the hand-hint channel get the played frames' hands from the streaming
+//! [`HandSplitter`] (live MIDI carries no hand information); a score's future frames keep the
+//! hands the score was read with.
 
 use std::sync::{Arc, Mutex, PoisonError, Weak};
 
 use crate::fast::{FastNet, FastStream};
 use crate::frames::FrameInput;
+use crate::hands::HandSplitter;
 use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
 use crate::model_file::PianistModel;
+use crate::notes::FPS;
 use crate::procedural::{ProceduralPerformer, Style};
 use crate::skeleton::{ImagePlane, Pose};
 use crate::smooth::{OnlineSmoother, DEFAULT_HALF_WIDTH};
@@ -77,12 +83,14 @@ struct ModelStepper {
 
 impl ModelStepper {
     fn new(model: Arc<PianistModel>) -> Self {
+        // The key roll and, for hand-hint models, the hint channel (FrameRing fills both).
+        let channels = model.header.config.roll_channels.min(2);
         ModelStepper {
             model,
             state: None,
             device: default_device(),
             ring: FrameRing::default(),
-            roll: vec![0.0; ROLL_LEN],
+            roll: vec![0.0; ROLL_LEN * channels],
             metric: vec![0.0; METRIC_LEN],
         }
     }
@@ -91,7 +99,7 @@ impl ModelStepper {
     fn run(&mut self) -> Pose {
         let channels = self.model.header.config.roll_channels;
         let mut input = self.roll.clone();
-        // Channels beyond the key roll (the hand hint) are not known live: zeros.
+        // Channels beyond the key roll and the hand hint are always zero.
         input.resize(ROLL_LEN * channels, 0.0);
         let (out, state) = self.model.net.step(
             roll_tensor(input, 1, channels, &self.device),
@@ -138,16 +146,23 @@ pub struct LiveEngine {
     metric_mode: MetricMode,
     /// Anticipation: the frames before the lead have been run since the last reset.
     primed: bool,
+    /// Assigns the played frames' hands, for models with the hand-hint channel.
+    hands: Option<HandSplitter>,
+    /// Frames played since the last reset (the splitter's clock).
+    frames_played: u64,
 }
 
 impl LiveEngine {
     /// An engine for a generator; `smoothing` applies the 5-frame moving average to model output.
     pub fn new(generator: Generator, smoothing: bool) -> Self {
+        let mut hands = None;
         let (core, image_plane) = match generator {
             Generator::Model(model) => {
                 let plane = model.image_plane();
+                let hint = model.header.config.roll_channels > 1;
+                hands = hint.then(HandSplitter::new);
                 let core = match fast_net_for(&model) {
-                    Some(net) => Core::Fast(Box::new(FastStream::new(net))),
+                    Some(net) => Core::Fast(Box::new(FastStream::with_hand_hint(net, hint))),
                     None => Core::Model(Box::new(ModelStepper::new(model))),
                 };
                 (core, plane)
@@ -165,7 +180,19 @@ impl LiveEngine {
             smoother,
             metric_mode: MetricMode::On,
             primed: false,
+            hands,
+            frames_played: 0,
         }
+    }
+
+    /// The played frame with its left-hand keys from the hand splitter (hand-hint models).
+    fn with_hands(&mut self, frame: &FrameInput) -> FrameInput {
+        let mut played = *frame;
+        if let Some(splitter) = self.hands.as_mut() {
+            played.left_hand = splitter.assign_frame(self.frames_played as f64 / FPS, frame);
+        }
+        self.frames_played += 1;
+        played
     }
 
     /// Metric rows on, or all zero (for models trained without the metric input).
@@ -208,6 +235,7 @@ impl LiveEngine {
     /// Live mode: pushes the newest frame; returns the pose of an older frame once the window
     /// and smoother have filled (`frames_behind` says which).
     pub fn push_live(&mut self, frame: &FrameInput) -> Option<PoseOut> {
+        let frame = &self.with_hands(frame);
         let behind = FUTURE_FRAMES + self.smoother_delay();
         match &mut self.core {
             Core::Fast(stream) => {
@@ -253,6 +281,7 @@ impl LiveEngine {
                 pixels,
             });
         }
+        let played = &self.with_hands(played);
         match &mut self.core {
             Core::Fast(stream) => stream.push_frame(played),
             Core::Model(stepper) => stepper.ring.push(played),
@@ -292,6 +321,10 @@ impl LiveEngine {
     /// Forgets the window, the LSTM state and the smoother (after a transport jump or loop).
     pub fn reset(&mut self) {
         self.primed = false;
+        self.frames_played = 0;
+        if let Some(h) = self.hands.as_mut() {
+            h.reset();
+        }
         if let Some(s) = self.smoother.as_mut() {
             s.reset();
         }
@@ -410,6 +443,61 @@ mod tests {
     }
 
     #[test]
+    fn hand_hint_models_get_the_splitters_hands_live() {
+        use crate::fast::test_support::{random_model, random_piece};
+        let model = Arc::new(random_model(ModelConfig {
+            roll_channels: 2,
+            ..ModelConfig::default()
+        }));
+        // Offline reference: the same splitter over the same frames and clock.
+        let mut frames = random_piece(90, 7);
+        let mut splitter = HandSplitter::new();
+        for (i, f) in frames.iter_mut().enumerate() {
+            f.left_hand = splitter.assign_frame(i as f64 / FPS, f);
+        }
+        assert!(frames.iter().any(|f| !f.left_hand.is_empty()));
+        let options = GenerateOptions {
+            smooth: false,
+            ..Default::default()
+        };
+        let offline = generate(&model, &frames, &options);
+        let unhinted: Vec<FrameInput> = frames
+            .iter()
+            .map(|f| FrameInput {
+                left_hand: Default::default(),
+                ..*f
+            })
+            .collect();
+        for fast in [true, false] {
+            let mut model = (*model).clone();
+            model.net.batch_norm_per_window = !fast; // the burn fallback too
+            let model = Arc::new(model);
+            let reference = if fast {
+                offline.clone()
+            } else {
+                generate(&model, &frames, &options)
+            };
+            let mut engine = LiveEngine::new(Generator::Model(model), false);
+            assert_eq!(matches!(engine.core, Core::Fast(_)), fast);
+            let mut worst = 0.0f32;
+            for (i, f) in unhinted.iter().enumerate() {
+                if let Some(out) = engine.push_live(f) {
+                    let frame = i - out.frames_behind;
+                    for (a, b) in out
+                        .normalized
+                        .to_interleaved()
+                        .iter()
+                        .zip(reference[frame].to_interleaved())
+                    {
+                        worst = worst.max((a - b).abs());
+                    }
+                }
+            }
+            assert!(worst < 1e-4, "fast {fast}: {worst}");
+        }
+    }
+
+    #[test]
     fn per_window_batch_norm_falls_back_to_burn_and_matches_offline() {
         let mut model = PianistModel::new(ModelConfig::default(), &default_device());
         model.net.batch_norm_per_window = true;
@@ -440,10 +528,15 @@ mod tests {
     #[test]
     fn live_and_anticipated_steps_do_not_allocate() {
         use crate::fast::test_support::{counting, random_piece};
-        let model = Arc::new(PianistModel::new(ModelConfig::default(), &default_device()));
         let frames = random_piece(200, 4);
-        for anticipation in [false, true] {
-            let mut engine = LiveEngine::new(Generator::Model(model.clone()), true);
+        // The key roll alone, and with the hand hint (the splitter runs every frame).
+        for (channels, anticipation) in [(1, false), (1, true), (2, false), (2, true)] {
+            let config = ModelConfig {
+                roll_channels: channels,
+                ..ModelConfig::default()
+            };
+            let model = Arc::new(PianistModel::new(config, &default_device()));
+            let mut engine = LiveEngine::new(Generator::Model(model), true);
             let mut sum = 0.0;
             let mut run = |engine: &mut LiveEngine, range: std::ops::Range<usize>| {
                 for i in range {
@@ -464,7 +557,10 @@ mod tests {
             engine.set_metric_mode(MetricMode::Off);
             run(&mut engine, 120..200);
             let allocations = counting::count() - before;
-            assert_eq!(allocations, 0, "anticipation {anticipation}");
+            assert_eq!(
+                allocations, 0,
+                "{channels} channels, anticipation {anticipation}"
+            );
             assert!(sum.is_finite() && sum != 0.0);
         }
     }

@@ -32,7 +32,8 @@ pub enum MetricMode {
 }
 
 /// Writes the window column of one frame (`None` = zero padding).
-/// `roll` is `[pitch][time]` row-major with `WINDOW_FRAMES` columns, as is `metric`.
+/// `roll` is `[pitch][time]` row-major with `WINDOW_FRAMES` columns, as is `metric`; when it
+/// holds two channels the second gets the left-hand hint (as [`piece_hand_window`]).
 fn write_column(
     roll: &mut [f32],
     metric: &mut [f32],
@@ -40,8 +41,12 @@ fn write_column(
     frame: Option<&FrameInput>,
     mode: MetricMode,
 ) {
+    let hint = roll.len() >= 2 * ROLL_LEN;
     for pitch in 0..PITCHES {
         roll[pitch * WINDOW_FRAMES + column] = 0.0;
+        if hint {
+            roll[ROLL_LEN + pitch * WINDOW_FRAMES + column] = 0.0;
+        }
     }
     for row in 0..METRIC_ROWS {
         metric[row * WINDOW_FRAMES + column] = 0.0;
@@ -52,6 +57,14 @@ fn write_column(
         let pitch = bits.trailing_zeros() as usize;
         roll[pitch * WINDOW_FRAMES + column] = 1.0;
         bits &= bits - 1;
+    }
+    if hint {
+        let mut bits = frame.left_hand.0 & frame.keys_down.0;
+        while bits != 0 {
+            let pitch = bits.trailing_zeros() as usize;
+            roll[ROLL_LEN + pitch * WINDOW_FRAMES + column] = 1.0;
+            bits &= bits - 1;
+        }
     }
     if mode == MetricMode::On {
         metric[frame.metric.row() * WINDOW_FRAMES + column] = 1.0;

@@ -506,7 +506,7 @@ impl LstmState {
 #[derive(Clone, Debug)]
 pub struct FastStream {
     net: Arc<FastNet>,
-    /// Fill the hand-hint channel from the frames' `left_hand` (the live engine leaves it zero).
+    /// Fill the hand-hint channel from the frames' `left_hand` (else it stays zero).
     hand_hint: bool,
     columns: Columns,
     /// Index of the newest pushed frame; -1 after a reset.
@@ -518,8 +518,7 @@ pub struct FastStream {
 }
 
 impl FastStream {
-    /// A stream at its start (no frames, zero LSTM state). Hand-hint channels stay zero, as
-    /// the live engine feeds them.
+    /// A stream at its start (no frames, zero LSTM state). Hand-hint channels stay zero.
     pub fn new(net: Arc<FastNet>) -> Self {
         Self::with_hand_hint(net, false)
     }
