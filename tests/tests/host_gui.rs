@@ -41,7 +41,11 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
          while kill -0 {} 2>/dev/null; do sleep 0.5; done; kill $x",
         std::process::id()
     );
-    Command::new("sh")
+    #[allow(
+        clippy::zombie_processes,
+        reason = "the watchdog outlives this process on purpose (see above)"
+    )]
+    let _watchdog = Command::new("sh")
         .args(["-c", &watchdog])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
