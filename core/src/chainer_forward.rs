@@ -28,7 +28,9 @@
 use burn::nn::{BatchNorm, Lstm};
 use burn::prelude::*;
 
-use crate::fast::{conv_weights, linear_weights, tensor_values, FastError};
+use crate::fast::{
+    conv_weights, linear_weights, standard_lstm_forget_gate, tensor_values, FastError,
+};
 use crate::frames::FrameInput;
 use crate::model::ModelConfig;
 use crate::model_file::PianistModel;
@@ -180,19 +182,7 @@ fn dense(
 
 /// Chainer's interleaved `upward`/`lateral` from burn's four gate controllers.
 fn lstm(l: &Lstm, name: &str, inputs: usize, hidden: usize) -> Result<ChainerLstm, FastError> {
-    use burn::nn::activation::Activation;
-    let standard = matches!(l.gate_activation, Activation::Sigmoid(_))
-        && matches!(l.cell_activation, Activation::Tanh(_))
-        && matches!(l.hidden_activation, Activation::Tanh(_));
-    if l.d_hidden != hidden || l.reverse || l.clip.is_some() || l.input_forget || !standard {
-        return Err(FastError::Unsupported(format!(
-            "{name}: only the standard uncoupled, unclipped LSTM"
-        )));
-    }
-    let forget = l
-        .forget_gate
-        .as_ref()
-        .ok_or_else(|| FastError::Unsupported(format!("{name}: no forget gate")))?;
+    let forget = standard_lstm_forget_gate(l, name, hidden)?;
     let four = 4 * hidden;
     let mut upward = Dense {
         inputs,

@@ -31,7 +31,10 @@ pub use bench::{run_bench, BenchOptions};
 pub use offline::{generate_raw, generate_raw_threads};
 pub use stream::FastStream;
 pub use weights::FastNet;
-pub(crate) use weights::{conv as conv_weights, linear as linear_weights, values as tensor_values};
+pub(crate) use weights::{
+    conv as conv_weights, linear as linear_weights, standard_lstm_forget_gate,
+    values as tensor_values,
+};
 
 /// Why a model cannot run on the fast path (the caller falls back to burn).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

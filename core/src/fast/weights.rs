@@ -359,7 +359,13 @@ fn check_pool(
     Ok(())
 }
 
-fn lstm(l: &Lstm, name: &str, input: usize, hidden: usize) -> Result<LstmWeights, FastError> {
+/// The forget gate of a standard LSTM (sigmoid gates, tanh cell, no coupling, clipping or
+/// reversal) with `hidden` units; an error for any other kind.
+pub(crate) fn standard_lstm_forget_gate<'a>(
+    l: &'a Lstm,
+    name: &str,
+    hidden: usize,
+) -> Result<&'a burn::nn::GateController, FastError> {
     let standard = matches!(l.gate_activation, Activation::Sigmoid(_))
         && matches!(l.cell_activation, Activation::Tanh(_))
         && matches!(l.hidden_activation, Activation::Tanh(_));
@@ -368,10 +374,13 @@ fn lstm(l: &Lstm, name: &str, input: usize, hidden: usize) -> Result<LstmWeights
             "{name}: only the standard uncoupled, unclipped LSTM"
         )));
     }
-    let forget = l
-        .forget_gate
+    l.forget_gate
         .as_ref()
-        .ok_or_else(|| FastError::Unsupported(format!("{name}: no forget gate")))?;
+        .ok_or_else(|| FastError::Unsupported(format!("{name}: no forget gate")))
+}
+
+fn lstm(l: &Lstm, name: &str, input: usize, hidden: usize) -> Result<LstmWeights, FastError> {
+    let forget = standard_lstm_forget_gate(l, name, hidden)?;
     let row = input + hidden;
     let mut weight = vec![0.0; 4 * hidden * row];
     let mut bias = vec![0.0; 4 * hidden];
