@@ -18,8 +18,11 @@
 //! module follows Chainer's order where it matters: the convolutions (sequential FMA), the
 //! BatchNorm formulas (eval: `sqrt(1 / (var + eps))`; train: sequential float32 sums, then
 //! `var ** -0.5`), the LSTM's gate formulas (`sigmoid(x) = tanh(x / 2) / 2 + 1 / 2`, Chainer's
-//! `upward(x) + lateral(h)`). The linear layers are sequential FMA dot products too; OpenBLAS's
-//! sgemv sums in another order, which costs at most 6e-5 on the reference pieces.
+//! `upward(x) + lateral(h)`). The linear layers are sequential FMA dot products too, which
+//! costs at most 6.8e-5 on the reference pieces (song_wo_words' silent opening). OpenBLAS's
+//! sgemv sums in blocks of 4096 inputs, 8 FMA lanes each, reduced by horizontal adds, except
+//! for the last column of each of its threads' column ranges (another kernel): matching that
+//! would tie this code to one OpenBLAS build and thread count, so it is left alone.
 //!
 //! The first convolution does not depend on the window, so it runs once over a strip of the
 //! piece's roll; the rest runs window by window (per-window BatchNorm needs that), the windows
