@@ -67,6 +67,18 @@ struct Norm {
     eps: f32,
 }
 
+impl Norm {
+    /// Channel `c` with the running averages (eval mode).
+    fn eval_affine(&self, c: usize) -> Affine {
+        Affine {
+            gamma: self.gamma[c],
+            beta: self.beta[c],
+            mean: self.avg_mean[c],
+            inv_std: self.eval_inv_std[c],
+        }
+    }
+}
+
 /// A linear layer: `[in][out]` weights (a row per input, for FMA across outputs) and a bias.
 #[derive(Clone, Debug)]
 struct Dense {
@@ -224,9 +236,9 @@ fn lstm(l: &Lstm, name: &str, inputs: usize, hidden: usize) -> Result<ChainerLst
 }
 
 impl ChainerNet {
-    /// The weights of a model without the metric branch (the authors' network has none).
-    /// `per_window` selects BatchNorm on each window's own statistics.
-    pub fn from_model(model: &PianistModel, per_window: bool) -> Result<ChainerNet, FastError> {
+    /// The weights of a model without the metric branch (the authors' network has none);
+    /// BatchNorm uses each window's own statistics when the model says so.
+    pub fn from_model(model: &PianistModel) -> Result<ChainerNet, FastError> {
         let config: &ModelConfig = &model.header.config;
         config.validate().map_err(FastError::Unsupported)?;
         if config.metric_branch {
@@ -274,7 +286,7 @@ impl ChainerNet {
                 config.lstm2_hidden,
             )?,
             out: dense(&net.out, "out", config.lstm2_hidden, POSE_VALUES)?,
-            per_window: per_window || model.net.batch_norm_per_window,
+            per_window: model.net.batch_norm_per_window,
             fma: FmaTaps::detect(),
         })
     }
@@ -354,7 +366,10 @@ impl ChainerNet {
     /// strip's `[channel][plane]` conv_1 output.
     fn activate_strip(&self, conv1: &mut [f32], plane: usize) {
         for (c, values) in conv1.chunks_exact_mut(plane).enumerate() {
-            let affine = self.affine(self.norm1.as_ref(), c, Map::EMPTY);
+            let affine = self
+                .norm1
+                .as_ref()
+                .map_or(Affine::IDENTITY, |n| n.eval_affine(c));
             for v in values {
                 *v = leaky(affine.apply(*v));
             }
@@ -451,32 +466,30 @@ impl ChainerNet {
         let Some(n) = norm else {
             return Affine::IDENTITY;
         };
-        let (mean, inv_std) = if self.per_window {
-            let count = (map.rows * map.cols) as f32;
-            let mut sum = 0.0f32;
-            for r in 0..map.rows {
-                for &x in map.row(r) {
-                    sum += x;
-                }
+        if !self.per_window {
+            return n.eval_affine(c);
+        }
+        let count = (map.rows * map.cols) as f32;
+        let mut sum = 0.0f32;
+        for r in 0..map.rows {
+            for &x in map.row(r) {
+                sum += x;
             }
-            let mean = sum / count;
-            let mut squares = 0.0f32;
-            for r in 0..map.rows {
-                for &x in map.row(r) {
-                    let d = x - mean;
-                    squares += d * d;
-                }
+        }
+        let mean = sum / count;
+        let mut squares = 0.0f32;
+        for r in 0..map.rows {
+            for &x in map.row(r) {
+                let d = x - mean;
+                squares += d * d;
             }
-            let var = squares / count + n.eps;
-            (mean, var.powf(-0.5))
-        } else {
-            (n.avg_mean[c], n.eval_inv_std[c])
-        };
+        }
+        let var = squares / count + n.eps;
         Affine {
             gamma: n.gamma[c],
             beta: n.beta[c],
             mean,
-            inv_std,
+            inv_std: var.powf(-0.5),
         }
     }
 }
@@ -491,14 +504,6 @@ struct Map<'a> {
 }
 
 impl Map<'_> {
-    /// No pixels (for the eval-mode statistics, which do not look at the map).
-    const EMPTY: Map<'static> = Map {
-        data: &[],
-        stride: 0,
-        rows: 0,
-        cols: 0,
-    };
-
     fn row(&self, r: usize) -> &[f32] {
         &self.data[r * self.stride..][..self.cols]
     }
@@ -756,11 +761,12 @@ mod tests {
     #[test]
     fn numpy_order_statistics_of_a_constant_map_are_exact_for_small_maps() {
         // 4 x 4 ones: the float32 sums are exact, mean 1, variance 0.
-        let model = crate::fast::test_support::random_model(ModelConfig {
+        let mut model = crate::fast::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
-        let net = ChainerNet::from_model(&model, true).unwrap();
+        model.net.batch_norm_per_window = true;
+        let net = ChainerNet::from_model(&model).unwrap();
         let map = Map {
             data: &[1.0; 16],
             stride: 4,
@@ -775,13 +781,13 @@ mod tests {
     #[test]
     fn refuses_the_metric_branch_and_matches_burn_in_eval_mode() {
         let with_metric = crate::fast::test_support::random_model(ModelConfig::default());
-        assert!(ChainerNet::from_model(&with_metric, false).is_err());
+        assert!(ChainerNet::from_model(&with_metric).is_err());
         let model = crate::fast::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
         let frames = crate::fast::test_support::random_piece(50, 3);
-        let net = ChainerNet::from_model(&model, false).unwrap();
+        let net = ChainerNet::from_model(&model).unwrap();
         let ours = net.generate_raw(&frames, 5..45, 2);
         let options = crate::generate::GenerateOptions {
             metric: MetricMode::Off,
@@ -806,7 +812,7 @@ mod tests {
         });
         model.net.batch_norm_per_window = true;
         let frames = crate::fast::test_support::random_piece(40, 4);
-        let net = ChainerNet::from_model(&model, false).unwrap();
+        let net = ChainerNet::from_model(&model).unwrap();
         let ours = net.generate_raw(&frames, 0..40, 2);
         let options = crate::generate::GenerateOptions {
             metric: MetricMode::Off,

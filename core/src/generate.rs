@@ -67,7 +67,7 @@ pub fn run_model(
         n => n,
     };
     if options.compat_2019 || model.net.batch_norm_per_window {
-        return match ChainerNet::from_model(model, false) {
+        return match ChainerNet::from_model(model) {
             Ok(net) => net.generate_raw(frames, range, threads),
             Err(_) => run_model_burn(model, frames, range, options),
         };
