@@ -4,6 +4,7 @@
 //! and a metric CNN feed a two-layer LSTM that predicts 8 joints per video frame. This crate
 //! knows nothing of plugins: the plugin and the `pianist` command line both drive it.
 
+pub mod body;
 pub mod chainer;
 pub mod chainer_forward;
 pub mod compose;
