@@ -5,11 +5,11 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use pianist_core::fast::{generate_raw, generate_raw_threads, FastNet, FastStream};
-use pianist_core::frames::FrameInput;
-use pianist_core::model::{default_device, ModelConfig};
-use pianist_core::model_file::PianistModel;
-use pianist_core::window::MetricMode;
+use pianist_core::input::frames::FrameInput;
+use pianist_core::input::window::MetricMode;
+use pianist_core::network::fast::{generate_raw, generate_raw_threads, FastNet, FastStream};
+use pianist_core::network::file::PianistModel;
+use pianist_core::network::model::{default_device, ModelConfig};
 
 /// A piece with 6 keys down per frame (about 5 % of the piano roll), moving.
 fn piece(frames: usize) -> Vec<FrameInput> {

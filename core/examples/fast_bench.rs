@@ -1,8 +1,8 @@
-//! Prints the fast path's benchmark JSON (`pianist_core::fast::run_bench`).
+//! Prints the fast path's benchmark JSON (`pianist_core::bench::run_bench`).
 //!
 //! `cargo run --release -p pianist-core --example fast_bench [fast]`: `fast` skips burn's
 //! (slow) comparison numbers and training.
-use pianist_core::fast::{run_bench, BenchOptions};
+use pianist_core::bench::{run_bench, BenchOptions};
 
 fn main() {
     let mut options = BenchOptions::default();

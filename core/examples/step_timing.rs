@@ -4,8 +4,8 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
-use pianist_core::model::{default_device, to_vec, ModelConfig};
-use pianist_core::window::{strip_columns, METRIC_ROWS, PITCHES};
+use pianist_core::input::window::{strip_columns, METRIC_ROWS, PITCHES};
+use pianist_core::network::model::{default_device, to_vec, ModelConfig};
 
 fn main() {
     let (b, t) = (16usize, 64usize);

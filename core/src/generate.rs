@@ -1,15 +1,15 @@
 //! Offline generation: a whole piece's frames in, one pose per frame out.
 
-use crate::chainer_forward::ChainerNet;
-use crate::fast::{generate_raw_threads, FastNet};
-use crate::frames::FrameInput;
-use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
-use crate::model_file::PianistModel;
+use crate::input::frames::FrameInput;
+use crate::network::chainer_order::ChainerNet;
+use crate::network::fast::{generate_raw_threads, FastNet};
+use crate::network::file::PianistModel;
+use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
 use crate::skeleton::{Pose, POSE_VALUES};
 use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
 use burn::prelude::{Tensor, TensorData};
 
-use crate::window::{
+use crate::input::window::{
     piece_strip, piece_window_channels, strip_columns, MetricMode, METRIC_LEN, METRIC_ROWS,
     PAST_FRAMES, PITCHES, ROLL_LEN, WINDOW_FRAMES,
 };
@@ -51,7 +51,7 @@ impl Default for GenerateOptions {
 /// The network's raw output for frames `range` of a piece, the LSTM starting from zero at
 /// `range.start`; normalized coordinates.
 ///
-/// Runs on the fast path ([`crate::fast::generate_raw`]) when it supports the model, else on
+/// Runs on the fast path ([`crate::network::fast::generate_raw`]) when it supports the model, else on
 /// burn ([`run_model_burn`]); both give the same numbers to 1e-5 on the models this project
 /// trains. `compat_2019` and per-window BatchNorm run in Chainer's float32 order
 /// ([`ChainerNet`]), which reproduces the authors' outputs to rounding, when the model has no
@@ -195,7 +195,7 @@ pub fn smooth_zero_padded(poses: &[Pose], half_width: usize) -> Vec<Pose> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::ModelConfig;
+    use crate::network::model::ModelConfig;
 
     #[test]
     fn chunking_does_not_change_the_output() {
@@ -243,8 +243,8 @@ mod tests {
 
     #[test]
     fn fast_path_equals_burn_and_per_window_batch_norm_falls_back() {
-        let mut model = crate::fast::test_support::random_model(ModelConfig::default());
-        let frames = crate::fast::test_support::random_piece(90, 2);
+        let mut model = crate::network::fast::test_support::random_model(ModelConfig::default());
+        let frames = crate::network::fast::test_support::random_piece(90, 2);
         let options = GenerateOptions {
             chunk_frames: 32,
             ..Default::default()

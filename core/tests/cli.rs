@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use pianist_core::motion::{read_motion_json, read_motion_jsonl};
+use pianist_core::io::motion::{read_motion_json, read_motion_jsonl};
 
 fn pianist(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pianist"))
@@ -15,9 +15,13 @@ fn pianist(args: &[&str]) -> Output {
 
 /// A small MIDI file from the built-in composer.
 fn example_midi(dir: &Path, seconds: f64) -> PathBuf {
-    let piece = pianist_core::compose::compose(5, seconds);
+    let piece = pianist_core::synthesis::compose::compose(5, seconds);
     let path = dir.join("example.mid");
-    std::fs::write(&path, pianist_core::compose::to_midi_bytes(&piece)).unwrap();
+    std::fs::write(
+        &path,
+        pianist_core::synthesis::compose::to_midi_bytes(&piece),
+    )
+    .unwrap();
     path
 }
 
@@ -46,7 +50,7 @@ fn assert_clean_failure(out: &Output, names: &str, out_file: &Path) {
 fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     let dir = tempfile::tempdir().unwrap();
     let midi = example_midi(dir.path(), 8.0);
-    let perf = pianist_core::notes::read_midi_file(&midi, Default::default()).unwrap();
+    let perf = pianist_core::input::midi::read_midi_file(&midi, Default::default()).unwrap();
     let frames = perf.frame_count();
     let json = dir.path().join("out.json");
     let out = pianist(&["generate", s(&midi), "--out", s(&json)]);
@@ -113,10 +117,11 @@ fn demo_writes_the_example_and_its_motion() {
     );
     let clip = read_motion_json(&dir.path().join("demo_motion.json")).unwrap();
     assert!(clip.frames.len() > 800);
-    assert!(
-        pianist_core::notes::read_midi_file(&dir.path().join("demo.mid"), Default::default())
-            .is_ok()
-    );
+    assert!(pianist_core::input::midi::read_midi_file(
+        &dir.path().join("demo.mid"),
+        Default::default()
+    )
+    .is_ok());
     assert!(String::from_utf8_lossy(&out.stdout).contains("demo_motion.json"));
 }
 

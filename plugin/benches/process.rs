@@ -14,10 +14,10 @@ use nice_plug::context::process::SendEventError;
 use nice_plug::context::PluginApi;
 use nice_plug::midi::{Channel, Key, VoiceID};
 use nice_plug::prelude::*;
-use pianist_core::engine::{Generator, LiveEngine};
-use pianist_core::frames::FrameInput;
-use pianist_core::model::{default_device, ModelConfig};
-use pianist_core::model_file::PianistModel;
+use pianist_core::input::frames::FrameInput;
+use pianist_core::live::{Generator, LiveEngine};
+use pianist_core::network::file::PianistModel;
+use pianist_core::network::model::{default_device, ModelConfig};
 use pianist_plugin::SkeletonPianist;
 
 const BLOCK: usize = 512;

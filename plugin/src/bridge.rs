@@ -102,7 +102,7 @@ impl FrameReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pianist_core::frames::FrameInput;
+    use pianist_core::input::frames::FrameInput;
 
     fn record(i: i64) -> FrameRecord {
         FrameRecord {

@@ -3,17 +3,17 @@
 
 use std::sync::Arc;
 
-use pianist_core::engine::{Generator, LiveEngine};
-use pianist_core::frames::FrameInput;
-use pianist_core::model_file::PianistModel;
-use pianist_core::procedural::Style;
+use pianist_core::input::frames::FrameInput;
+use pianist_core::live::{Generator, LiveEngine};
+use pianist_core::network::file::PianistModel;
 use pianist_core::skeleton::{ImagePlane, Pose};
+use pianist_core::synthesis::procedural::Style;
 
 use crate::params::Mode;
 use crate::shared::Shared;
 
 /// Latency of live mode in frames without smoothing: the future half of the model's window.
-pub const LIVE_FUTURE_FRAMES: usize = pianist_core::window::FUTURE_FRAMES;
+pub const LIVE_FUTURE_FRAMES: usize = pianist_core::input::window::FUTURE_FRAMES;
 /// Frames the online smoother adds.
 pub const SMOOTHING_FRAMES: usize = pianist_core::smooth::DEFAULT_HALF_WIDTH;
 

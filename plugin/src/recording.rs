@@ -4,8 +4,10 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use pianist_core::motion::{write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource};
-use pianist_core::notes::frame_time_s;
+use pianist_core::input::midi::frame_time_s;
+use pianist_core::io::motion::{
+    write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource,
+};
 use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose};
 
 /// One recorded skeleton frame.

@@ -3,9 +3,11 @@
 
 use std::path::Path;
 
-use pianist_core::frames::{apply_sustain, frames_from_notes, FrameInput};
-use pianist_core::metric::beats_from_tempo_map;
-use pianist_core::notes::{frame_of, read_midi_file, MidiError, TempoMap, TrackSelection, FPS};
+use pianist_core::input::frames::{apply_sustain, frames_from_notes, FrameInput};
+use pianist_core::input::metric::beats_from_tempo_map;
+use pianist_core::input::midi::{
+    frame_of, read_midi_file, MidiError, TempoMap, TrackSelection, FPS,
+};
 
 /// Future frames the engine takes after the played one.
 pub const FUTURE_FRAMES: usize = 31;
@@ -103,7 +105,9 @@ pub(crate) mod tests {
 
     /// A MIDI file at 120 bpm: eighth notes at `(quarter, key)`.
     pub(crate) fn midi_bytes(notes: &[(u32, u8)]) -> Vec<u8> {
-        pianist_core::compose::to_midi_bytes(&pianist_core::compose::eighths_at_quarters(notes))
+        pianist_core::synthesis::compose::to_midi_bytes(
+            &pianist_core::synthesis::compose::eighths_at_quarters(notes),
+        )
     }
 
     #[test]

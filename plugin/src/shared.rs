@@ -140,7 +140,7 @@ pub struct Shared {
     /// Text for the editor.
     pub messages: Mutex<Messages>,
     /// The last model loaded, by spec, so worker restarts and mode changes reuse it.
-    pub model_cache: Mutex<Option<(String, Arc<pianist_core::model_file::PianistModel>)>>,
+    pub model_cache: Mutex<Option<(String, Arc<pianist_core::network::file::PianistModel>)>>,
     /// Asks the editor to repaint (set by the worker after publishing a pose).
     pub repaint: nice_plug_egui::RepaintNotifier,
 }

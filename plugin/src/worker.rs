@@ -12,8 +12,8 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use pianist_core::frames::FrameInput;
-use pianist_core::motion::{JsonLinesWriter, MotionFrame, MotionSource};
+use pianist_core::input::frames::FrameInput;
+use pianist_core::io::motion::{JsonLinesWriter, MotionFrame, MotionSource};
 use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT};
 
 use crate::bridge::FrameReceiver;

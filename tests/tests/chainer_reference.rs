@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use pianist_core::generate::{
     generate, smooth_zero_padded, GenerateOptions, COMPAT_2019_SMOOTH_HALF_WIDTH,
 };
-use pianist_core::model_file::PianistModel;
-use pianist_core::notes::TrackSelection;
-use pianist_core::piece::{load_piece, PieceOptions};
+use pianist_core::input::midi::TrackSelection;
+use pianist_core::input::piece::{load_piece, PieceOptions};
+use pianist_core::input::window::MetricMode;
+use pianist_core::network::file::PianistModel;
 use pianist_core::skeleton::Pose;
-use pianist_core::window::MetricMode;
 
 fn data_dir() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/skeleton-pianist-2019");
@@ -70,7 +70,7 @@ fn max_diff(ours: &[Pose], reference: &[f64], skip: impl Fn(usize) -> bool) -> (
 }
 
 /// A piece read as the authors' code reads it: first instrument, no metric input.
-fn compat_piece(midi: &Path) -> pianist_core::piece::Piece {
+fn compat_piece(midi: &Path) -> pianist_core::input::piece::Piece {
     let options = PieceOptions {
         selection: TrackSelection::FirstInstrument,
         no_metric: true,

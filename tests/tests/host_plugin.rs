@@ -411,12 +411,14 @@ fn anticipation_mode_follows_a_score_with_no_latency() {
     let score = dir.path().join("score.mid");
     std::fs::write(
         &score,
-        pianist_core::compose::to_midi_bytes(&pianist_core::compose::eighths_at_quarters(&[
-            (0, 60),
-            (1, 64),
-            (2, 67),
-            (3, 72),
-        ])),
+        pianist_core::synthesis::compose::to_midi_bytes(
+            &pianist_core::synthesis::compose::eighths_at_quarters(&[
+                (0, 60),
+                (1, 64),
+                (2, 67),
+                (3, 72),
+            ]),
+        ),
     )
     .unwrap();
     let score_text = score.display().to_string();

@@ -9,23 +9,23 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use pianist_core::dataset::{
+use pianist_core::generate::{generate, GenerateOptions};
+use pianist_core::input::metric::Meter;
+use pianist_core::input::midi::TrackSelection;
+use pianist_core::input::piece::{load_piece, Piece, PieceOptions};
+use pianist_core::input::window::MetricMode;
+use pianist_core::io::motion::{write_motion, MotionFormat};
+use pianist_core::network::file::PianistModel;
+use pianist_core::network::model::{default_device, ModelConfig};
+use pianist_core::skeleton::{CoordFrame, Pose};
+use pianist_core::synthesis::procedural::{perform, Style};
+use pianist_core::training::dataset::{
     image_plane_from, mean_absolute_error, mean_pose, model_mae, procedural_recording,
     read_motion_for, recording_from_motion, style_presets, synthetic_piece, synthetic_recordings,
 };
-use pianist_core::generate::{generate, GenerateOptions};
-use pianist_core::metric::Meter;
-use pianist_core::model::{default_device, ModelConfig};
-use pianist_core::model_file::PianistModel;
-use pianist_core::motion::{write_motion, MotionFormat};
-use pianist_core::notes::TrackSelection;
-use pianist_core::piece::{load_piece, Piece, PieceOptions};
-use pianist_core::procedural::{perform, Style};
-use pianist_core::skeleton::{CoordFrame, Pose};
-use pianist_core::train::{
+use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
 };
-use pianist_core::window::MetricMode;
 
 #[path = "pianist/eval_cmd.rs"]
 mod eval_cmd;
@@ -404,20 +404,20 @@ fn run(cli: Cli) -> Result<()> {
             train_steps,
             rss_midi,
         } => {
-            let midi = rss_midi.unwrap_or_else(pianist_core::fast::bench::default_rss_midi);
+            let midi = rss_midi.unwrap_or_else(pianist_core::bench::default_rss_midi);
             let rss_generate = if midi.exists() {
                 Some((std::env::current_exe()?, midi))
             } else {
                 eprintln!("{}: not found; peak_rss_mb skipped", midi.display());
                 None
             };
-            let options = pianist_core::fast::bench::BenchOptions {
+            let options = pianist_core::bench::BenchOptions {
                 stream_steps,
                 train_steps,
                 rss_generate,
                 ..Default::default()
             };
-            println!("{}", pianist_core::fast::bench::run_bench(&options));
+            println!("{}", pianist_core::bench::run_bench(&options));
             Ok(())
         }
         Command::ImportChainer { input, out } => {
@@ -661,10 +661,10 @@ const DEMO_SECONDS: f64 = 30.0;
 fn run_demo(out_dir: &Path) -> Result<()> {
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
-    let composition = pianist_core::compose::compose(DEMO_SEED, DEMO_SECONDS);
+    let composition = pianist_core::synthesis::compose::compose(DEMO_SEED, DEMO_SECONDS);
     let midi_path = out_dir.join("demo.mid");
-    let bytes = pianist_core::compose::to_midi_bytes(&composition);
-    pianist_core::motion::write_atomically(&midi_path, |w| w.write_all(&bytes))?;
+    let bytes = pianist_core::synthesis::compose::to_midi_bytes(&composition);
+    pianist_core::io::motion::write_atomically(&midi_path, |w| w.write_all(&bytes))?;
     let piece: Piece = synthetic_piece(DEMO_SEED, DEMO_SECONDS);
     let model = PianistModel::embedded_default();
     let started = Instant::now();

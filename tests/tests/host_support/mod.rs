@@ -806,8 +806,8 @@ pub fn configured_plugin(
 pub fn test_model_path() -> &'static Path {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
     PATH.get_or_init(|| {
-        use pianist_core::model::{default_device, ModelConfig};
-        use pianist_core::model_file::PianistModel;
+        use pianist_core::network::file::PianistModel;
+        use pianist_core::network::model::{default_device, ModelConfig};
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/host-tests");
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(format!("test-model-{}.safetensors", std::process::id()));

@@ -5,13 +5,13 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
-use pianist_core::dataset::{style_presets, synthetic_piece};
 use pianist_core::eval::{
     find_asap_performances, load_asap_pieces, run_lopo, spread_selection, Condition, EvalDataset,
     EvalPiece, LopoEvent, LopoOptions,
 };
-use pianist_core::piece::PieceOptions;
-use pianist_core::train::{TrainConfig, TrainEvent};
+use pianist_core::input::piece::PieceOptions;
+use pianist_core::training::dataset::{style_presets, synthetic_piece};
+use pianist_core::training::train::{TrainConfig, TrainEvent};
 
 use crate::DataArgs;
 

@@ -10,7 +10,7 @@
 //!
 //! Rules, applied every 1/30 s frame:
 //!
-//! 1. **Hands.** Each key belongs to a hand ([`crate::hands`]: by part or by pitch with
+//! 1. **Hands.** Each key belongs to a hand ([`crate::input::hands`]: by part or by pitch with
 //!    hysteresis; live, a streaming [`HandSplitter`] assigns each onset as it arrives).
 //! 2. **Keyboard position.** A hand aims its wrist over the centre of the keys it holds,
 //!    through the pitch-to-pixel map [`wrist_over_key_px`]. When its next onset is known
@@ -50,10 +50,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::frames::{FrameInput, KeySet};
-use crate::hands::{assign_hands, handed_frames, Hand, HandSplitter, HandedFrame};
-use crate::metric::{Beat, MetricClass};
-use crate::notes::{Note, FPS};
+use crate::input::frames::{FrameInput, KeySet};
+use crate::input::hands::{assign_hands, handed_frames, Hand, HandSplitter, HandedFrame};
+use crate::input::metric::{Beat, MetricClass};
+use crate::input::midi::{Note, FPS};
 use crate::skeleton::{joint, Pose, JOINT_COUNT};
 
 /// Fixed time step of the dynamics: one video frame.
@@ -980,7 +980,7 @@ pub fn perform(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metric::beats_constant;
+    use crate::input::metric::beats_constant;
 
     fn note(onset_s: f64, offset_s: f64, pitch: u8, velocity: u8) -> Note {
         Note {
@@ -1038,7 +1038,7 @@ mod tests {
             "seeds 7 and 8 differ in only {differing} frames"
         );
         // Reset replays the same seed exactly, live path included.
-        let all = crate::frames::frames_from_notes(&notes, &beats, frames);
+        let all = crate::input::frames::frames_from_notes(&notes, &beats, frames);
         let mut live = ProceduralPerformer::new(Style::expressive(), 3);
         let first: Vec<Pose> = all.iter().map(|f| live.step(f, &[])).collect();
         live.reset();
@@ -1176,7 +1176,7 @@ mod tests {
     fn live_steps_with_lookahead_match_the_offline_performance() {
         let (notes, beats, frames) = little_piece(12.0);
         let offline = perform(&notes, &beats, frames, &Style::default(), 21);
-        let inputs = crate::frames::frames_from_notes(&notes, &beats, frames);
+        let inputs = crate::input::frames::frames_from_notes(&notes, &beats, frames);
         let mut live = ProceduralPerformer::new(Style::default(), 21);
         for (f, input) in inputs.iter().enumerate() {
             let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frames);
@@ -1449,7 +1449,7 @@ mod tests {
 
     #[test]
     fn calibrated_against_the_authors_model_outputs() {
-        use crate::notes::{frame_of, read_midi_file, TrackSelection};
+        use crate::input::midi::{frame_of, read_midi_file, TrackSelection};
         use crate::skeleton::JOINT_NAMES;
         let dir = std::path::Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
@@ -1475,7 +1475,8 @@ mod tests {
             let path = dir.join(format!("{name}.mid"));
             let performance =
                 read_midi_file(&path, TrackSelection::All).unwrap_or_else(|e| panic!("{e}"));
-            let beats = crate::metric::beats_from_tempo_map(&performance).unwrap_or_default();
+            let beats =
+                crate::input::metric::beats_from_tempo_map(&performance).unwrap_or_default();
             let frames = performance.frame_count();
             let poses = perform(&performance.notes, &beats, frames, &Style::default(), SEED);
             let first_onset = frame_of(performance.notes[0].onset_s).max(0) as usize;

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::notes::{Performance, FPS};
+use crate::input::midi::{Performance, FPS};
 
 /// Whether a beat starts a bar.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -336,7 +336,7 @@ pub fn beat_position_at(beats: &[Beat], time_s: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::notes::{parse_midi, tests::smf_bytes, TrackSelection};
+    use crate::input::midi::{parse_midi, tests::smf_bytes, TrackSelection};
 
     #[test]
     fn asap_annotations_parse_labels_and_extras() {

@@ -20,15 +20,15 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use serde_json::json;
 
-use super::{generate_raw_threads, FastNet, FastStream};
-use crate::frames::FrameInput;
-use crate::metric::MetricClass;
-use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
-use crate::model_file::PianistModel;
-use crate::skeleton::POSE_VALUES;
-use crate::window::{
+use crate::input::frames::FrameInput;
+use crate::input::metric::MetricClass;
+use crate::input::window::{
     piece_strip, strip_columns, FrameRing, MetricMode, METRIC_LEN, METRIC_ROWS, PITCHES, ROLL_LEN,
 };
+use crate::network::fast::{generate_raw_threads, FastNet, FastStream};
+use crate::network::file::PianistModel;
+use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
+use crate::skeleton::POSE_VALUES;
 
 /// What [`run_bench`] measures and how long.
 #[derive(Clone, Debug, PartialEq)]
@@ -348,7 +348,7 @@ pub fn generate_peak_rss_mb(exe: &Path, midi: &Path) -> Result<(f64, usize), Str
     let kb = rusage::max_rss_kb(rusage::CHILDREN)
         .ok_or("getrusage is not available on this platform")?;
     // Only now: the piece read here must not raise this process's peak before the spawn.
-    let frames = crate::piece::load_piece(midi, &Default::default())
+    let frames = crate::input::piece::load_piece(midi, &Default::default())
         .map_err(|e| e.to_string())?
         .frames
         .len();

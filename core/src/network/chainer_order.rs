@@ -31,14 +31,16 @@
 use burn::nn::{BatchNorm, Lstm};
 use burn::prelude::*;
 
-use crate::fast::{
+use crate::input::frames::FrameInput;
+use crate::input::window::{
+    piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES, WINDOW_FRAMES,
+};
+use crate::network::fast::{
     conv_weights, linear_weights, standard_lstm_forget_gate, tensor_values, FastError,
 };
-use crate::frames::FrameInput;
-use crate::model::ModelConfig;
-use crate::model_file::PianistModel;
+use crate::network::file::PianistModel;
+use crate::network::model::ModelConfig;
 use crate::skeleton::{Pose, POSE_VALUES};
-use crate::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 
 /// Convolution kernel size (pitch and time).
 const KERNEL: usize = 5;
@@ -761,7 +763,7 @@ mod tests {
     #[test]
     fn numpy_order_statistics_of_a_constant_map_are_exact_for_small_maps() {
         // 4 x 4 ones: the float32 sums are exact, mean 1, variance 0.
-        let mut model = crate::fast::test_support::random_model(ModelConfig {
+        let mut model = crate::network::fast::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
@@ -780,13 +782,13 @@ mod tests {
 
     #[test]
     fn refuses_the_metric_branch_and_matches_burn_in_eval_mode() {
-        let with_metric = crate::fast::test_support::random_model(ModelConfig::default());
+        let with_metric = crate::network::fast::test_support::random_model(ModelConfig::default());
         assert!(ChainerNet::from_model(&with_metric).is_err());
-        let model = crate::fast::test_support::random_model(ModelConfig {
+        let model = crate::network::fast::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
-        let frames = crate::fast::test_support::random_piece(50, 3);
+        let frames = crate::network::fast::test_support::random_piece(50, 3);
         let net = ChainerNet::from_model(&model).unwrap();
         let ours = net.generate_raw(&frames, 5..45, 2);
         let options = crate::generate::GenerateOptions {
@@ -806,12 +808,12 @@ mod tests {
 
     #[test]
     fn per_window_statistics_match_burn_per_window() {
-        let mut model = crate::fast::test_support::random_model(ModelConfig {
+        let mut model = crate::network::fast::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
         model.net.batch_norm_per_window = true;
-        let frames = crate::fast::test_support::random_piece(40, 4);
+        let frames = crate::network::fast::test_support::random_piece(40, 4);
         let net = ChainerNet::from_model(&model).unwrap();
         let ours = net.generate_raw(&frames, 0..40, 2);
         let options = crate::generate::GenerateOptions {

@@ -13,9 +13,9 @@ use std::sync::OnceLock;
 use super::columns::{conv1_column, conv2_column, max_of, metric_column, Conv2Scratch, FrameBits};
 use super::kernels::{leaky_relu, lstm_update, matmul, matmul_dot, MatRef};
 use super::weights::{FastNet, LstmWeights, CONV1_COLS, CONV1_ROWS, KERNEL, METRIC_POOLED_COLS};
-use crate::frames::FrameInput;
+use crate::input::frames::FrameInput;
+use crate::input::window::{MetricMode, PAST_FRAMES, WINDOW_FRAMES};
 use crate::skeleton::{Pose, POSE_VALUES};
-use crate::window::{MetricMode, PAST_FRAMES, WINDOW_FRAMES};
 
 /// Output frames per feature chunk: the 59-frame halo costs about 10 % at this size, and a
 /// chunk's buffers (a few MB) stay near the cache.
@@ -391,11 +391,11 @@ pub fn generate_raw_threads(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fast::test_support::{max_abs_diff, random_model, random_piece};
     use crate::generate::{run_model_burn, GenerateOptions};
-    use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
-    use crate::model_file::PianistModel;
-    use crate::window::{piece_window_channels, METRIC_LEN, ROLL_LEN};
+    use crate::input::window::{piece_window_channels, METRIC_LEN, ROLL_LEN};
+    use crate::network::fast::test_support::{max_abs_diff, random_model, random_piece};
+    use crate::network::file::PianistModel;
+    use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
 
     fn flat(poses: &[Pose]) -> Vec<f32> {
         poses.iter().flat_map(Pose::to_interleaved).collect()
@@ -514,11 +514,12 @@ mod tests {
         // Chunk borders are invisible: streaming the piece with the score as the future (the
         // anticipation path at lead 0) gives the same windows.
         let all = flat(&generate_raw(&net, &piece, 0..piece.len(), MetricMode::On));
-        let mut stream = crate::fast::FastStream::new(std::sync::Arc::new(net));
+        let mut stream = crate::network::fast::FastStream::new(std::sync::Arc::new(net));
         let mut streamed = Vec::new();
         for (i, frame) in piece.iter().enumerate() {
             stream.push_frame(frame);
-            let future = &piece[i + 1..(i + 1 + crate::window::FUTURE_FRAMES).min(piece.len())];
+            let future =
+                &piece[i + 1..(i + 1 + crate::input::window::FUTURE_FRAMES).min(piece.len())];
             streamed.extend(stream.step_ahead(future, 0, MetricMode::On));
         }
         let diff = max_abs_diff(&streamed, &all);

@@ -4,7 +4,7 @@
 //! One ring serves the live engine (push the newest frame, read the window of the frame 29
 //! behind it) and offline generation (every frame of a piece, zero padding at both ends).
 
-use crate::frames::FrameInput;
+use crate::input::frames::FrameInput;
 
 /// Frames in a window.
 pub const WINDOW_FRAMES: usize = 60;
@@ -240,7 +240,7 @@ impl FrameRing {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metric::MetricClass;
+    use crate::input::metric::MetricClass;
 
     fn frame(key: u8, metric: MetricClass) -> FrameInput {
         let mut f = FrameInput {

@@ -20,11 +20,11 @@ use tiny_skia::{
     Rect, Stroke, Transform,
 };
 
-use crate::hands::{assign_hands, Hand};
-use crate::metric::{Beat, BeatKind};
-use crate::motion::{read_motion_json, write_atomically, MotionClip, MotionError};
-use crate::notes::{Note, PedalChange};
-use crate::piece::Piece;
+use crate::input::hands::{assign_hands, Hand};
+use crate::input::metric::{Beat, BeatKind};
+use crate::input::midi::{Note, PedalChange};
+use crate::input::piece::Piece;
+use crate::io::motion::{read_motion_json, write_atomically, MotionClip, MotionError};
 use crate::skeleton::{joint, CoordFrame, ImagePlane, Pose, JOINT_COUNT, LIMBS};
 
 /// Seconds of piano roll shown at once, the current time in the middle.
@@ -1342,10 +1342,10 @@ fn write_wav(sink: &mut impl Write, samples: &[i16], sample_rate: u32) -> io::Re
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metric::{beats_constant, Meter};
-    use crate::motion::MotionFrame;
-    use crate::notes::{frame_time_s, Performance, TempoMap};
-    use crate::piece::BeatSource;
+    use crate::input::metric::{beats_constant, Meter};
+    use crate::input::midi::{frame_time_s, Performance, TempoMap};
+    use crate::input::piece::BeatSource;
+    use crate::io::motion::MotionFrame;
 
     /// The reference pose of the motion JSON docs, in pixels.
     const POSE_PX: [[f32; 2]; JOINT_COUNT] = [

@@ -1,4 +1,4 @@
-//! A dedicated inference path for trained weights: the network of [`crate::model`] on plain
+//! A dedicated inference path for trained weights: the network of [`crate::network::model`] on plain
 //! f32 buffers, tested equal to burn's output to 1e-5.
 //!
 //! NOTE: why a hand-written path exists. burn runs the network as a graph of generic tensor
@@ -18,16 +18,14 @@
 //! streaming step sticks to gemm's dot-product and matrix-vector kernels, which neither pack
 //! nor allocate. Training stays on burn; models whose BatchNorm uses per-window statistics
 //! (`batch_norm_per_window`) cannot fold and are refused: offline they run on
-//! [`crate::chainer_forward`] (or burn when they have a metric branch), live on burn.
+//! [`crate::network::chainer_order`] (or burn when they have a metric branch), live on burn.
 
-pub mod bench;
 mod columns;
 mod kernels;
 mod offline;
 mod stream;
 mod weights;
 
-pub use bench::{run_bench, BenchOptions};
 pub use offline::{generate_raw, generate_raw_threads};
 pub use stream::FastStream;
 pub use weights::FastNet;
@@ -62,10 +60,10 @@ pub(crate) mod test_support {
     use burn::prelude::*;
     use burn::tensor::Distribution;
 
-    use crate::frames::FrameInput;
-    use crate::metric::MetricClass;
-    use crate::model::{default_device, ModelConfig};
-    use crate::model_file::PianistModel;
+    use crate::input::frames::FrameInput;
+    use crate::input::metric::MetricClass;
+    use crate::network::file::PianistModel;
+    use crate::network::model::{default_device, ModelConfig};
 
     /// A model with random weights and random BatchNorm statistics (so folding is exercised).
     pub fn random_model(config: ModelConfig) -> PianistModel {

@@ -19,11 +19,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::frames::FrameInput;
-use crate::model::{default_device, to_vec, ModelConfig, NetState, PianistNet};
-use crate::model_file::{ModelError, PianistModel};
+use crate::input::frames::FrameInput;
+use crate::input::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES};
+use crate::network::file::{ModelError, PianistModel};
+use crate::network::model::{default_device, to_vec, ModelConfig, NetState, PianistNet};
 use crate::skeleton::{Pose, JOINT_COUNT, LIMBS, POSE_VALUES};
-use crate::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES};
 
 /// One piece to learn from: per-frame inputs and the normalized target poses.
 #[derive(Clone, Debug)]
@@ -500,7 +500,7 @@ fn save_checkpoint(
         history: history.to_vec(),
     };
     let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(dir, e))?;
-    crate::motion::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
+    crate::io::motion::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
         .map_err(|e| checkpoint_error(dir, e))?;
     write_loss_csv(&dir.join("loss.csv"), history).map_err(|e| checkpoint_error(dir, e))
 }
@@ -509,8 +509,8 @@ fn save_checkpoint(
 pub fn write_loss_csv(
     path: &Path,
     history: &[EpochRecord],
-) -> Result<(), crate::motion::MotionError> {
-    crate::motion::write_atomically(path, |w| {
+) -> Result<(), crate::io::motion::MotionError> {
+    crate::io::motion::write_atomically(path, |w| {
         writeln!(w, "epoch,loss,joint_mae,frames_per_s")?;
         for r in history {
             writeln!(
@@ -526,7 +526,7 @@ pub fn write_loss_csv(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metric::MetricClass;
+    use crate::input::metric::MetricClass;
 
     /// A recording where the target follows the notes, so there is something to learn.
     fn toy_recording(name: &str, frames: usize, seed: u64) -> Recording {

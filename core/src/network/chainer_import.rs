@@ -12,8 +12,8 @@ use burn::module::{Param, RunningState};
 use burn::nn::{BatchNorm, Linear, Lstm};
 use burn::prelude::*;
 
-use crate::model::{default_device, ModelConfig};
-use crate::model_file::{ModelError, ModelHeader, PianistModel, MODEL_FORMAT_VERSION};
+use crate::network::file::{ModelError, ModelHeader, PianistModel, MODEL_FORMAT_VERSION};
+use crate::network::model::{default_device, ModelConfig};
 use crate::skeleton::ImagePlane;
 
 /// Arrays of an npz archive by name, as flat f32 with their shapes.

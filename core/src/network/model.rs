@@ -14,8 +14,8 @@ use burn::nn::{
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 use crate::skeleton::POSE_VALUES;
-use crate::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 
 /// The device tensors run on: burn's Flex CPU backend with the `flex` feature, else NdArray.
 pub fn default_device() -> Device {
@@ -462,7 +462,7 @@ pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::window::{METRIC_LEN, ROLL_LEN};
+    use crate::input::window::{METRIC_LEN, ROLL_LEN};
 
     fn random_windows(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
         let mut s = seed;
@@ -537,8 +537,8 @@ mod tests {
 
     #[test]
     fn strip_path_equals_the_window_path() {
-        use crate::frames::FrameInput;
-        use crate::window::{piece_strip, piece_window, strip_columns, MetricMode};
+        use crate::input::frames::FrameInput;
+        use crate::input::window::{piece_strip, piece_window, strip_columns, MetricMode};
         let device = default_device();
         for config in [
             ModelConfig::default(),
@@ -571,9 +571,9 @@ mod tests {
                     let mut f = FrameInput::default();
                     f.keys_down.insert((30 + i * 7 % 60) as u8);
                     f.metric = if i % 4 == 0 {
-                        crate::metric::MetricClass::Beat
+                        crate::input::metric::MetricClass::Beat
                     } else {
-                        crate::metric::MetricClass::NoBeat
+                        crate::input::metric::MetricClass::NoBeat
                     };
                     f
                 })

@@ -6,8 +6,8 @@
 
 use super::kernels::{leaky_relu, matmul_dot, max_assign, pitch_pool, MatRef};
 use super::weights::{FastNet, CONV1_ROWS, KERNEL};
-use crate::frames::FrameInput;
-use crate::window::MetricMode;
+use crate::input::frames::FrameInput;
+use crate::input::window::MetricMode;
 
 /// What one frame puts into a window column: the keys (roll channel 0), the left-hand hint
 /// (channel 1, when used) and the metric row. An absent frame (before the stream started,

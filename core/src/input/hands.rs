@@ -25,9 +25,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::frames::{FrameInput, KeySet};
-use crate::metric::Beat;
-use crate::notes::Note;
+use crate::input::frames::{FrameInput, KeySet};
+use crate::input::metric::Beat;
+use crate::input::midi::Note;
 
 /// Notes whose onsets fall within this window of a chord's first onset belong to the chord.
 pub const CHORD_WINDOW_S: f64 = 0.035;
@@ -511,7 +511,7 @@ pub fn handed_frames(
     frame_count: usize,
 ) -> Vec<HandedFrame> {
     assert_eq!(notes.len(), hands.len(), "one hand per note");
-    let frames = crate::frames::frames_from_notes(notes, beats, frame_count);
+    let frames = crate::input::frames::frames_from_notes(notes, beats, frame_count);
     let mut out: Vec<HandedFrame> = frames
         .into_iter()
         .map(|frame| HandedFrame {
@@ -660,7 +660,7 @@ mod tests {
             .collect();
         assert_eq!(events, offline);
         // Frame by frame.
-        let frames = crate::frames::frames_from_notes(&notes, &[], 250);
+        let frames = crate::input::frames::frames_from_notes(&notes, &[], 250);
         let mut s = HandSplitter::new();
         for (f, frame) in frames.iter().enumerate() {
             let left = s.assign_frame(f as f64 / 30.0, frame);

@@ -21,15 +21,17 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::dataset::{mean_pose, procedural_recording};
 use crate::generate::{generate, GenerateOptions};
-use crate::model::ModelConfig;
-use crate::model_file::PianistModel;
-use crate::piece::{load_piece, Piece, PieceError, PieceOptions};
-use crate::procedural::Style;
+use crate::input::piece::{load_piece, Piece, PieceError, PieceOptions};
+use crate::input::window::MetricMode;
+use crate::network::file::PianistModel;
+use crate::network::model::ModelConfig;
 use crate::skeleton::{joint, Pose, JOINT_COUNT};
-use crate::train::{train, MetricModeSetting, Recording, TrainConfig, TrainError, TrainEvent};
-use crate::window::MetricMode;
+use crate::synthesis::procedural::Style;
+use crate::training::dataset::{mean_pose, procedural_recording};
+use crate::training::train::{
+    train, MetricModeSetting, Recording, TrainConfig, TrainError, TrainEvent,
+};
 
 /// The wrists, whose error the hand hint is meant to lower.
 pub const WRIST_JOINTS: [usize; 2] = [joint::RIGHT_WRIST, joint::LEFT_WRIST];
@@ -75,7 +77,7 @@ pub enum EvalError {
     },
     /// A report could not be written.
     #[error(transparent)]
-    Write(#[from] crate::motion::MotionError),
+    Write(#[from] crate::io::motion::MotionError),
     /// The chart could not be drawn.
     #[error("{path}: cannot draw the chart: {reason}")]
     Chart {
@@ -146,7 +148,7 @@ impl EvalDataset {
             for (k, perf) in piece.performances.iter_mut().enumerate() {
                 if let Some(s) = clip_s {
                     perf.frames
-                        .truncate((s * crate::notes::FPS).round().max(1.0) as usize);
+                        .truncate((s * crate::input::midi::FPS).round().max(1.0) as usize);
                 }
                 let perf_name = perf
                     .midi_path
@@ -952,7 +954,7 @@ impl LopoReport {
     /// Writes [`LopoReport::markdown`] to a file (atomically).
     pub fn write_markdown(&self, path: &Path) -> Result<(), EvalError> {
         let text = self.markdown();
-        crate::motion::write_atomically(path, |w| w.write_all(text.as_bytes()))?;
+        crate::io::motion::write_atomically(path, |w| w.write_all(text.as_bytes()))?;
         Ok(())
     }
 
@@ -974,7 +976,7 @@ impl LopoReport {
                 path: path.to_owned(),
                 reason: e.to_string(),
             })?;
-        crate::motion::write_atomically(path, |out| out.write_all(&png))?;
+        crate::io::motion::write_atomically(path, |out| out.write_all(&png))?;
         Ok(())
     }
 
@@ -1076,7 +1078,7 @@ impl LopoReport {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::{style_presets, synthetic_piece};
+    use crate::training::dataset::{style_presets, synthetic_piece};
 
     fn tiny_data(pieces: usize, seconds: f64) -> EvalDataset {
         let pieces = (0..pieces)

@@ -11,8 +11,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::metric::{Beat, BeatKind, Meter};
-use crate::notes::{Note, PedalChange};
+use crate::input::metric::{Beat, BeatKind, Meter};
+use crate::input::midi::{Note, PedalChange};
 
 /// A generated piece: notes, pedal, beats and its meter.
 #[derive(Clone, Debug)]
@@ -471,7 +471,7 @@ pub fn to_midi_bytes(piece: &Composition) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::notes::{parse_midi, TrackSelection};
+    use crate::input::midi::{parse_midi, TrackSelection};
 
     #[test]
     fn seeded_and_plausible() {

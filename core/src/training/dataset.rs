@@ -4,15 +4,15 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::compose::compose;
 use crate::generate::{generate, GenerateOptions};
-use crate::model_file::PianistModel;
-use crate::motion::{read_motion_json, read_openpose_dir, MotionClip, MotionError};
-use crate::notes::{Performance, TempoMap, FPS};
-use crate::piece::{BeatSource, Piece};
-use crate::procedural::{perform, Style};
+use crate::input::midi::{Performance, TempoMap, FPS};
+use crate::input::piece::{BeatSource, Piece};
+use crate::io::motion::{read_motion_json, read_openpose_dir, MotionClip, MotionError};
+use crate::network::file::PianistModel;
 use crate::skeleton::{CoordFrame, ImagePlane, Normalization, Pose, JOINT_COUNT};
-use crate::train::Recording;
+use crate::synthesis::compose::compose;
+use crate::synthesis::procedural::{perform, Style};
+use crate::training::train::Recording;
 
 /// Why a recording could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -87,7 +87,7 @@ pub fn procedural_recording(
     clip.frames = pixels
         .iter()
         .enumerate()
-        .map(|(i, p)| crate::motion::MotionFrame::new(i as i64, i as f64 / FPS, *p))
+        .map(|(i, p)| crate::io::motion::MotionFrame::new(i as i64, i as f64 / FPS, *p))
         .collect();
     let (rec, norm) =
         recording_from_motion(name, piece, &clip).expect("procedural poses are finite");

@@ -12,7 +12,7 @@ use burn::prelude::Device;
 use burn_store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
-use crate::model::{default_device, ModelConfig, PianistNet};
+use crate::network::model::{default_device, ModelConfig, PianistNet};
 use crate::skeleton::ImagePlane;
 
 /// Metadata key of the header in the SafeTensors file.
@@ -21,7 +21,7 @@ const HEADER_KEY: &str = "skeleton-pianist";
 pub const MODEL_FORMAT_VERSION: u32 = 1;
 
 /// The embedded default model (trained on procedural-performer motion, see the README).
-static EMBEDDED_DEFAULT: &[u8] = include_bytes!("../assets/default_model.safetensors");
+static EMBEDDED_DEFAULT: &[u8] = include_bytes!("../../assets/default_model.safetensors");
 
 /// Everything about a model besides its weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -117,7 +117,7 @@ impl PianistModel {
             return Self::try_embedded_default();
         }
         if let Some(path) = spec.strip_prefix("chainer:") {
-            return crate::chainer::load_chainer_npz(Path::new(path));
+            return crate::network::chainer_import::load_chainer_npz(Path::new(path));
         }
         Self::load(Path::new(spec))
     }
@@ -193,7 +193,7 @@ impl PianistModel {
             reason,
         };
         let bytes = self.to_bytes().map_err(write_error)?;
-        crate::motion::write_atomically(path, |w| w.write_all(&bytes))
+        crate::io::motion::write_atomically(path, |w| w.write_all(&bytes))
             .map_err(|e| write_error(e.to_string()))
     }
 
@@ -211,8 +211,8 @@ impl PianistModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{metric_tensor, roll_tensor, to_vec};
-    use crate::window::{METRIC_LEN, ROLL_LEN};
+    use crate::input::window::{METRIC_LEN, ROLL_LEN};
+    use crate::network::model::{metric_tensor, roll_tensor, to_vec};
 
     #[test]
     fn embedded_model_loads_and_gives_finite_output() {

@@ -4,8 +4,8 @@
 //! so both paths feed one window builder. Records are `Copy` and fixed-size: the audio thread
 //! builds them without allocating.
 
-use crate::metric::{frame_classes, Beat, MetricClass};
-use crate::notes::{frame_of, Note};
+use crate::input::metric::{frame_classes, Beat, MetricClass};
+use crate::input::midi::{frame_of, Note};
 
 /// A set of MIDI keys 0..=127 as a 128-bit mask.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -85,7 +85,7 @@ impl FrameInput {
 
 /// Frame records for a whole piece: `frame_count` frames from time 0, keys from `notes`,
 /// metric classes from `beats` (empty = the all-no-beat class of the ablation is decided by
-/// the caller through [`crate::window::MetricMode`]).
+/// the caller through [`crate::input::window::MetricMode`]).
 pub fn frames_from_notes(notes: &[Note], beats: &[Beat], frame_count: usize) -> Vec<FrameInput> {
     let mut frames = vec![FrameInput::default(); frame_count];
     for note in notes {
@@ -108,7 +108,7 @@ pub fn frames_from_notes(notes: &[Note], beats: &[Beat], frame_count: usize) -> 
 }
 
 /// Sustain state per frame from the pedal timeline.
-pub fn apply_sustain(frames: &mut [FrameInput], changes: &[crate::notes::PedalChange]) {
+pub fn apply_sustain(frames: &mut [FrameInput], changes: &[crate::input::midi::PedalChange]) {
     let mut down = false;
     let mut next = changes.iter().peekable();
     for (f, frame) in frames.iter_mut().enumerate() {
@@ -127,7 +127,7 @@ pub fn apply_sustain(frames: &mut [FrameInput], changes: &[crate::notes::PedalCh
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metric::BeatKind;
+    use crate::input::metric::BeatKind;
 
     #[test]
     fn keyset_basics() {

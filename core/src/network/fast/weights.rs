@@ -8,10 +8,10 @@ use burn::nn::{BatchNorm, Linear, Lstm, PaddingConfig2d};
 use burn::prelude::*;
 
 use super::FastError;
-use crate::model::{to_vec, ModelConfig, PianistNet};
-use crate::model_file::PianistModel;
+use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
+use crate::network::file::PianistModel;
+use crate::network::model::{to_vec, ModelConfig, PianistNet};
 use crate::skeleton::POSE_VALUES;
-use crate::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 
 /// Width and height of the piano-roll convolution kernels (pitch x time).
 pub(crate) const KERNEL: usize = 5;
@@ -203,7 +203,7 @@ pub(crate) struct MetricWeights {
     pub fc_b: Vec<f32>,
 }
 
-/// A trained network's weights for the fast path (see [`crate::fast`]).
+/// A trained network's weights for the fast path (see [`crate::network::fast`]).
 #[derive(Clone, Debug)]
 pub struct FastNet {
     /// The configuration the weights came with.
@@ -569,7 +569,7 @@ impl FastNet {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::default_device;
+    use crate::network::model::default_device;
 
     #[test]
     fn geometry_matches_the_network_for_odd_pools() {

@@ -3,14 +3,14 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::frames::{apply_sustain, frames_from_notes, FrameInput};
-use crate::hands::{assign_hands, Hand};
-use crate::metric::{
+use crate::input::frames::{apply_sustain, frames_from_notes, FrameInput};
+use crate::input::hands::{assign_hands, Hand};
+use crate::input::metric::{
     beat_position_at, beats_constant, beats_from_tempo_map, read_asap_annotations, Beat, Meter,
     MetricError,
 };
-use crate::motion::{MotionClip, MotionFrame};
-use crate::notes::{frame_time_s, read_midi_file, MidiError, Performance, TrackSelection};
+use crate::input::midi::{frame_time_s, read_midi_file, MidiError, Performance, TrackSelection};
+use crate::io::motion::{MotionClip, MotionFrame};
 use crate::skeleton::{CoordFrame, ImagePlane, Pose};
 
 /// Where a piece's beats came from.
@@ -89,7 +89,7 @@ pub struct Piece {
 }
 
 /// Marks the keys each frame's left hand holds (the hand hint), by the hand split rule.
-fn mark_left_hand(notes: &[crate::notes::Note], frames: &mut [FrameInput]) {
+fn mark_left_hand(notes: &[crate::input::midi::Note], frames: &mut [FrameInput]) {
     for (note, hand) in notes.iter().zip(assign_hands(notes)) {
         if hand != Hand::Left {
             continue;
@@ -122,7 +122,7 @@ pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceErr
     } else if let Some(path) = annotations {
         (read_asap_annotations(&path)?, BeatSource::Annotations(path))
     } else if let Some((bpm, meter)) = options.constant_tempo {
-        let end = performance.frame_count() as f64 / crate::notes::FPS;
+        let end = performance.frame_count() as f64 / crate::input::midi::FPS;
         (
             beats_constant(bpm, meter, 0.0, end),
             BeatSource::Constant { bpm, meter },

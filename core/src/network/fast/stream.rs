@@ -20,9 +20,9 @@ use std::sync::Arc;
 use super::columns::{conv1_column, conv2_column, max_of, metric_column, Conv2Scratch, FrameBits};
 use super::kernels::{leaky_relu, lstm_update, matmul, matmul_dot, MatRef};
 use super::weights::{FastNet, LstmWeights, CONV1_COLS, CONV1_ROWS, KERNEL, METRIC_POOLED_COLS};
-use crate::frames::FrameInput;
+use crate::input::frames::FrameInput;
+use crate::input::window::{MetricMode, PAST_FRAMES, WINDOW_FRAMES};
 use crate::skeleton::POSE_VALUES;
-use crate::window::{MetricMode, PAST_FRAMES, WINDOW_FRAMES};
 
 /// Slots of every column ring; more than the 60 frames a window spans, so the columns of one
 /// window never share a slot.
@@ -500,7 +500,7 @@ impl LstmState {
 }
 
 /// The network stepped one window at a time on trained weights: the fast, allocation-free
-/// replacement of `FrameRing` + `PianistNet::step` (see [`crate::fast`]).
+/// replacement of `FrameRing` + `PianistNet::step` (see [`crate::network::fast`]).
 ///
 /// Every method after [`FastStream::new`] runs without allocating.
 #[derive(Clone, Debug)]
@@ -640,10 +640,12 @@ impl FastStream {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fast::test_support::{counting, max_abs_diff, random_model, random_piece};
-    use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState};
-    use crate::model_file::PianistModel;
-    use crate::window::{FrameRing, METRIC_LEN, ROLL_LEN};
+    use crate::input::window::{FrameRing, METRIC_LEN, ROLL_LEN};
+    use crate::network::fast::test_support::{counting, max_abs_diff, random_model, random_piece};
+    use crate::network::file::PianistModel;
+    use crate::network::model::{
+        default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState,
+    };
 
     /// burn's streaming step on a window, channels beyond the first zero (as the engine).
     struct BurnStepper<'a> {

@@ -71,7 +71,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::error::Category;
 use serde_json::Value;
 
-use crate::notes::{frame_time_s, FPS};
+use crate::input::midi::{frame_time_s, FPS};
 use crate::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES, LIMBS};
 
 /// The `"format"` string of a motion JSON file.

@@ -14,16 +14,16 @@
 
 use std::sync::{Arc, Mutex, PoisonError, Weak};
 
-use crate::fast::{FastNet, FastStream};
-use crate::frames::FrameInput;
-use crate::hands::HandSplitter;
-use crate::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
-use crate::model_file::PianistModel;
-use crate::notes::FPS;
-use crate::procedural::{ProceduralPerformer, Style};
+use crate::input::frames::FrameInput;
+use crate::input::hands::HandSplitter;
+use crate::input::midi::FPS;
+use crate::input::window::{FrameRing, MetricMode, FUTURE_FRAMES, METRIC_LEN, ROLL_LEN};
+use crate::network::fast::{FastNet, FastStream};
+use crate::network::file::PianistModel;
+use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
 use crate::skeleton::{ImagePlane, Pose};
 use crate::smooth::{OnlineSmoother, DEFAULT_HALF_WIDTH};
-use crate::window::{FrameRing, MetricMode, FUTURE_FRAMES, METRIC_LEN, ROLL_LEN};
+use crate::synthesis::procedural::{ProceduralPerformer, Style};
 
 /// What produces poses.
 #[derive(Clone)]
@@ -340,7 +340,7 @@ impl LiveEngine {
 mod tests {
     use super::*;
     use crate::generate::{generate, GenerateOptions};
-    use crate::model::ModelConfig;
+    use crate::network::model::ModelConfig;
 
     fn piece(n: usize) -> Vec<FrameInput> {
         (0..n)
@@ -444,7 +444,7 @@ mod tests {
 
     #[test]
     fn hand_hint_models_get_the_splitters_hands_live() {
-        use crate::fast::test_support::{random_model, random_piece};
+        use crate::network::fast::test_support::{random_model, random_piece};
         let model = Arc::new(random_model(ModelConfig {
             roll_channels: 2,
             ..ModelConfig::default()
@@ -527,7 +527,7 @@ mod tests {
 
     #[test]
     fn live_and_anticipated_steps_do_not_allocate() {
-        use crate::fast::test_support::{counting, random_piece};
+        use crate::network::fast::test_support::{counting, random_piece};
         let frames = random_piece(200, 4);
         // The key roll alone, and with the hand hint (the splitter runs every frame).
         for (channels, anticipation) in [(1, false), (1, true), (2, false), (2, true)] {
