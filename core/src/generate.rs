@@ -243,8 +243,8 @@ mod tests {
 
     #[test]
     fn fast_path_equals_burn_and_per_window_batch_norm_falls_back() {
-        let mut model = crate::network::fast::test_support::random_model(ModelConfig::default());
-        let frames = crate::network::fast::test_support::random_piece(90, 2);
+        let mut model = crate::test_support::random_model(ModelConfig::default());
+        let frames = crate::test_support::random_piece(90, 2);
         let options = GenerateOptions {
             chunk_frames: 32,
             ..Default::default()

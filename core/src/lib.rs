@@ -33,4 +33,6 @@ pub mod render;
 pub mod skeleton;
 pub mod smooth;
 pub mod synthesis;
+#[cfg(test)]
+pub(crate) mod test_support;
 pub mod training;

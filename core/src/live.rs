@@ -444,7 +444,7 @@ mod tests {
 
     #[test]
     fn hand_hint_models_get_the_splitters_hands_live() {
-        use crate::network::fast::test_support::{random_model, random_piece};
+        use crate::test_support::{random_model, random_piece};
         let model = Arc::new(random_model(ModelConfig {
             roll_channels: 2,
             ..ModelConfig::default()
@@ -527,7 +527,7 @@ mod tests {
 
     #[test]
     fn live_and_anticipated_steps_do_not_allocate() {
-        use crate::network::fast::test_support::{counting, random_piece};
+        use crate::test_support::{counting, random_piece};
         let frames = random_piece(200, 4);
         // The key roll alone, and with the hand hint (the splitter runs every frame).
         for (channels, anticipation) in [(1, false), (1, true), (2, false), (2, true)] {

@@ -763,7 +763,7 @@ mod tests {
     #[test]
     fn numpy_order_statistics_of_a_constant_map_are_exact_for_small_maps() {
         // 4 x 4 ones: the float32 sums are exact, mean 1, variance 0.
-        let mut model = crate::network::fast::test_support::random_model(ModelConfig {
+        let mut model = crate::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
@@ -782,13 +782,13 @@ mod tests {
 
     #[test]
     fn refuses_the_metric_branch_and_matches_burn_in_eval_mode() {
-        let with_metric = crate::network::fast::test_support::random_model(ModelConfig::default());
+        let with_metric = crate::test_support::random_model(ModelConfig::default());
         assert!(ChainerNet::from_model(&with_metric).is_err());
-        let model = crate::network::fast::test_support::random_model(ModelConfig {
+        let model = crate::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
-        let frames = crate::network::fast::test_support::random_piece(50, 3);
+        let frames = crate::test_support::random_piece(50, 3);
         let net = ChainerNet::from_model(&model).unwrap();
         let ours = net.generate_raw(&frames, 5..45, 2);
         let options = crate::generate::GenerateOptions {
@@ -808,12 +808,12 @@ mod tests {
 
     #[test]
     fn per_window_statistics_match_burn_per_window() {
-        let mut model = crate::network::fast::test_support::random_model(ModelConfig {
+        let mut model = crate::test_support::random_model(ModelConfig {
             metric_branch: false,
             ..ModelConfig::default()
         });
         model.net.batch_norm_per_window = true;
-        let frames = crate::network::fast::test_support::random_piece(40, 4);
+        let frames = crate::test_support::random_piece(40, 4);
         let net = ChainerNet::from_model(&model).unwrap();
         let ours = net.generate_raw(&frames, 0..40, 2);
         let options = crate::generate::GenerateOptions {

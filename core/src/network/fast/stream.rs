@@ -641,7 +641,7 @@ impl FastStream {
 mod tests {
     use super::*;
     use crate::input::window::{FrameRing, METRIC_LEN, ROLL_LEN};
-    use crate::network::fast::test_support::{counting, max_abs_diff, random_model, random_piece};
+    use crate::test_support::{counting, max_abs_diff, random_model, random_piece};
     use crate::network::file::PianistModel;
     use crate::network::model::{
         default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState,
