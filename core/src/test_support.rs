@@ -7,8 +7,8 @@ use burn::tensor::Distribution;
 
 use crate::input::frames::FrameInput;
 use crate::input::metric::MetricClass;
-use crate::network::model::{default_device, ModelConfig};
 use crate::network::file::PianistModel;
+use crate::network::model::{default_device, ModelConfig};
 
 /// A model with random weights and random BatchNorm statistics (so folding is exercised).
 pub fn random_model(config: ModelConfig) -> PianistModel {

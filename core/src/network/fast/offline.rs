@@ -393,9 +393,9 @@ mod tests {
     use super::*;
     use crate::generate::{run_model_burn, GenerateOptions};
     use crate::input::window::{piece_window_channels, METRIC_LEN, ROLL_LEN};
-    use crate::test_support::{max_abs_diff, random_model, random_piece};
     use crate::network::file::PianistModel;
     use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
+    use crate::test_support::{max_abs_diff, random_model, random_piece};
 
     fn flat(poses: &[Pose]) -> Vec<f32> {
         poses.iter().flat_map(Pose::to_interleaved).collect()

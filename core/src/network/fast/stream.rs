@@ -641,11 +641,11 @@ impl FastStream {
 mod tests {
     use super::*;
     use crate::input::window::{FrameRing, METRIC_LEN, ROLL_LEN};
-    use crate::test_support::{counting, max_abs_diff, random_model, random_piece};
     use crate::network::file::PianistModel;
     use crate::network::model::{
         default_device, metric_tensor, roll_tensor, to_vec, ModelConfig, NetState,
     };
+    use crate::test_support::{counting, max_abs_diff, random_model, random_piece};
 
     /// burn's streaming step on a window, channels beyond the first zero (as the engine).
     struct BurnStepper<'a> {
