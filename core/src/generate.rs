@@ -1,10 +1,10 @@
 //! Offline generation: a whole piece's frames in, one pose per frame out.
 
 use crate::input::frames::FrameInput;
-use crate::network::chainer_order::ChainerNet;
-use crate::network::fast::{generate_raw_threads, FastNet};
+use crate::network::fast::generate_raw_threads;
 use crate::network::file::PianistModel;
 use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
+use crate::network::{offline_evaluator, OfflineEvaluator};
 use crate::skeleton::{Pose, POSE_VALUES};
 use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
 use burn::prelude::{Tensor, TensorData};
@@ -51,11 +51,9 @@ impl Default for GenerateOptions {
 /// The network's raw output for frames `range` of a piece, the LSTM starting from zero at
 /// `range.start`; normalized coordinates.
 ///
-/// Runs on the fast path ([`crate::network::fast::generate_raw`]) when it supports the model, else on
-/// burn ([`run_model_burn`]); both give the same numbers to 1e-5 on the models this project
-/// trains. `compat_2019` and per-window BatchNorm run in Chainer's float32 order
-/// ([`ChainerNet`]), which reproduces the authors' outputs to rounding, when the model has no
-/// metric branch (the authors' network has none), else on burn.
+/// The evaluator is [`offline_evaluator`]'s choice (see [`crate::network`] for the rules):
+/// the fast path and burn ([`run_model_burn`]) give the same numbers to 1e-5 on the models
+/// this project trains; Chainer's float32 order reproduces the authors' outputs to rounding.
 pub fn run_model(
     model: &PianistModel,
     frames: &[FrameInput],
@@ -66,15 +64,12 @@ pub fn run_model(
         0 => std::thread::available_parallelism().map_or(1, usize::from),
         n => n,
     };
-    if options.compat_2019 || model.net.batch_norm_per_window {
-        return match ChainerNet::from_model(model) {
-            Ok(net) => net.generate_raw(frames, range, threads),
-            Err(_) => run_model_burn(model, frames, range, options),
-        };
-    }
-    match FastNet::from_model(model) {
-        Ok(net) => generate_raw_threads(&net, frames, range, options.metric, threads),
-        Err(_) => run_model_burn(model, frames, range, options),
+    match offline_evaluator(model, options.compat_2019) {
+        OfflineEvaluator::ChainerOrder(net) => net.generate_raw(frames, range, threads),
+        OfflineEvaluator::Fast(net) => {
+            generate_raw_threads(&net, frames, range, options.metric, threads)
+        }
+        OfflineEvaluator::Burn => run_model_burn(model, frames, range, options),
     }
 }
 

@@ -12,15 +12,16 @@
 //! [`HandSplitter`] (live MIDI carries no hand information); a score's future frames keep the
 //! hands the score was read with.
 
-use std::sync::{Arc, Mutex, PoisonError, Weak};
+use std::sync::Arc;
 
 use crate::input::frames::FrameInput;
 use crate::input::hands::HandSplitter;
 use crate::input::midi::FPS;
 use crate::input::window::{FrameRing, MetricMode, FUTURE_FRAMES, METRIC_LEN, ROLL_LEN};
-use crate::network::fast::{FastNet, FastStream};
+use crate::network::fast::FastStream;
 use crate::network::file::PianistModel;
 use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
+use crate::network::{live_evaluator, LiveEvaluator};
 use crate::skeleton::{ImagePlane, Pose};
 use crate::smooth::{OnlineSmoother, DEFAULT_HALF_WIDTH};
 use crate::synthesis::procedural::{ProceduralPerformer, Style};
@@ -48,26 +49,6 @@ pub struct PoseOut {
     pub normalized: Pose,
     /// Pixels on the generator's image plane.
     pub pixels: Pose,
-}
-
-/// The fast-path weights of every model an engine was built for while the model lives, so
-/// several engines (a mode change, a worker restart) share one extraction.
-static FAST_NETS: Mutex<Vec<(Weak<PianistModel>, Arc<FastNet>)>> = Mutex::new(Vec::new());
-
-/// The model's fast-path weights, extracted on first use and shared afterwards; `None` when
-/// the fast path refuses the model (e.g. `batch_norm_per_window`), so burn runs it.
-pub fn fast_net_for(model: &Arc<PianistModel>) -> Option<Arc<FastNet>> {
-    let mut cache = FAST_NETS.lock().unwrap_or_else(PoisonError::into_inner);
-    cache.retain(|(weak, _)| weak.strong_count() > 0);
-    if let Some((_, net)) = cache
-        .iter()
-        .find(|(weak, _)| std::ptr::eq(weak.as_ptr(), Arc::as_ptr(model)))
-    {
-        return Some(net.clone());
-    }
-    let net = Arc::new(FastNet::from_model(model).ok()?);
-    cache.push((Arc::downgrade(model), net.clone()));
-    Some(net)
 }
 
 /// The network on burn, stepped one window at a time with its LSTM state, on the windows of
@@ -161,9 +142,11 @@ impl LiveEngine {
                 let plane = model.image_plane();
                 let hint = model.header.config.roll_channels > 1;
                 hands = hint.then(HandSplitter::new);
-                let core = match fast_net_for(&model) {
-                    Some(net) => Core::Fast(Box::new(FastStream::with_hand_hint(net, hint))),
-                    None => Core::Model(Box::new(ModelStepper::new(model))),
+                let core = match live_evaluator(&model) {
+                    LiveEvaluator::Fast(net) => {
+                        Core::Fast(Box::new(FastStream::with_hand_hint(net, hint)))
+                    }
+                    LiveEvaluator::Burn => Core::Model(Box::new(ModelStepper::new(model))),
                 };
                 (core, plane)
             }
@@ -340,6 +323,7 @@ impl LiveEngine {
 mod tests {
     use super::*;
     use crate::generate::{generate, GenerateOptions};
+    use crate::network::fast_net_for;
     use crate::network::model::ModelConfig;
 
     fn piece(n: usize) -> Vec<FrameInput> {

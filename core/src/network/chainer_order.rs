@@ -35,11 +35,12 @@ use crate::input::frames::FrameInput;
 use crate::input::window::{
     piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES, WINDOW_FRAMES,
 };
-use crate::network::fast::{
-    conv_weights, linear_weights, standard_lstm_forget_gate, tensor_values, FastError,
-};
 use crate::network::file::PianistModel;
 use crate::network::model::ModelConfig;
+use crate::network::weights::{
+    conv as conv_weights, linear as linear_weights, standard_lstm_forget_gate,
+    values as tensor_values, WeightError,
+};
 use crate::skeleton::{Pose, POSE_VALUES};
 
 /// Convolution kernel size (pitch and time).
@@ -48,6 +49,17 @@ const KERNEL: usize = 5;
 const LEAKY_SLOPE: f32 = 0.2;
 /// Windows whose features are computed between two LSTM passes (bounds the strip's memory).
 const CHUNK_FRAMES: usize = 256;
+
+/// Why a model cannot run in Chainer's order (the caller falls back to burn).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ChainerOrderError {
+    /// The model is not the authors' kind of network (e.g. it has a metric branch).
+    #[error("Chainer's float32 order does not support this model: {0}")]
+    Unsupported(String),
+    /// The model's weights cannot be read into plain buffers.
+    #[error("Chainer's float32 order cannot read the model's weights: {0}")]
+    Weights(#[from] WeightError),
+}
 
 /// One convolution: `[out][in][kh][kw]` weights and a bias, as Chainer stores them.
 #[derive(Clone, Debug)]
@@ -157,7 +169,7 @@ fn conv(
     name: &str,
     inputs: usize,
     outputs: usize,
-) -> Result<Conv, FastError> {
+) -> Result<Conv, ChainerOrderError> {
     let (weight, bias) = conv_weights(c, name, [outputs, inputs, KERNEL, KERNEL])?;
     Ok(Conv {
         inputs,
@@ -167,7 +179,11 @@ fn conv(
     })
 }
 
-fn norm(bn: Option<&BatchNorm>, name: &str, channels: usize) -> Result<Option<Norm>, FastError> {
+fn norm(
+    bn: Option<&BatchNorm>,
+    name: &str,
+    channels: usize,
+) -> Result<Option<Norm>, ChainerOrderError> {
     let Some(bn) = bn else { return Ok(None) };
     let get = |t: Tensor<1>| tensor_values(t, name, [channels]);
     let eps = bn.epsilon as f32;
@@ -187,7 +203,7 @@ fn dense(
     name: &str,
     inputs: usize,
     outputs: usize,
-) -> Result<Dense, FastError> {
+) -> Result<Dense, ChainerOrderError> {
     let (weight, bias) = linear_weights(l, name, inputs, outputs)?;
     Ok(Dense {
         inputs,
@@ -198,7 +214,12 @@ fn dense(
 }
 
 /// Chainer's interleaved `upward`/`lateral` from burn's four gate controllers.
-fn lstm(l: &Lstm, name: &str, inputs: usize, hidden: usize) -> Result<ChainerLstm, FastError> {
+fn lstm(
+    l: &Lstm,
+    name: &str,
+    inputs: usize,
+    hidden: usize,
+) -> Result<ChainerLstm, ChainerOrderError> {
     let forget = standard_lstm_forget_gate(l, name, hidden)?;
     let four = 4 * hidden;
     let mut upward = Dense {
@@ -240,11 +261,11 @@ fn lstm(l: &Lstm, name: &str, inputs: usize, hidden: usize) -> Result<ChainerLst
 impl ChainerNet {
     /// The weights of a model without the metric branch (the authors' network has none);
     /// BatchNorm uses each window's own statistics when the model says so.
-    pub fn from_model(model: &PianistModel) -> Result<ChainerNet, FastError> {
+    pub fn from_model(model: &PianistModel) -> Result<ChainerNet, ChainerOrderError> {
         let config: &ModelConfig = &model.header.config;
-        config.validate().map_err(FastError::Unsupported)?;
+        config.validate().map_err(ChainerOrderError::Unsupported)?;
         if config.metric_branch {
-            return Err(FastError::Unsupported(
+            return Err(ChainerOrderError::Unsupported(
                 "Chainer's order covers the authors' network, which has no metric branch".into(),
             ));
         }
@@ -259,7 +280,7 @@ impl ChainerNet {
                 || pool.dilation != [1, 1]
                 || !pool.ceil_mode
             {
-                return Err(FastError::Unsupported(format!(
+                return Err(ChainerOrderError::Unsupported(format!(
                     "{name}: not the ceil-mode {kernel:?} max pool of the configuration"
                 )));
             }

@@ -29,10 +29,8 @@ mod weights;
 pub use offline::{generate_raw, generate_raw_threads};
 pub use stream::FastStream;
 pub use weights::FastNet;
-pub(crate) use weights::{
-    conv as conv_weights, linear as linear_weights, standard_lstm_forget_gate,
-    values as tensor_values,
-};
+
+use crate::network::weights::WeightError;
 
 /// Why a model cannot run on the fast path (the caller falls back to burn).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -40,14 +38,7 @@ pub enum FastError {
     /// The model uses a feature the fast path does not implement.
     #[error("the fast inference path does not support this model: {0}")]
     Unsupported(String),
-    /// A tensor does not have the shape the model's configuration implies.
-    #[error("model tensor {name} has shape {found:?}, the configuration implies {expected:?}")]
-    Shape {
-        /// Which tensor.
-        name: String,
-        /// Its shape.
-        found: Vec<usize>,
-        /// The shape the configuration implies.
-        expected: Vec<usize>,
-    },
+    /// The model's weights cannot be read into plain buffers.
+    #[error("the fast inference path cannot read the model's weights: {0}")]
+    Weights(#[from] WeightError),
 }

@@ -11,6 +11,7 @@ use super::FastError;
 use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 use crate::network::file::PianistModel;
 use crate::network::model::{to_vec, ModelConfig, PianistNet};
+use crate::network::weights::{conv, linear, standard_lstm_forget_gate, values};
 use crate::skeleton::POSE_VALUES;
 
 /// Width and height of the piano-roll convolution kernels (pitch x time).
@@ -239,38 +240,6 @@ pub struct FastNet {
     pub(crate) out_b: Vec<f32>,
 }
 
-/// A tensor's values after checking its shape.
-pub(crate) fn values<const D: usize>(
-    t: Tensor<D>,
-    name: &str,
-    expected: [usize; D],
-) -> Result<Vec<f32>, FastError> {
-    let found = t.dims();
-    if found != expected {
-        return Err(FastError::Shape {
-            name: name.into(),
-            found: found.to_vec(),
-            expected: expected.to_vec(),
-        });
-    }
-    Ok(to_vec(t))
-}
-
-/// A linear layer as (`[in][out]` row-major weight, bias).
-pub(crate) fn linear(
-    l: &Linear,
-    name: &str,
-    input: usize,
-    output: usize,
-) -> Result<(Vec<f32>, Vec<f32>), FastError> {
-    let w = values(l.weight.val(), &format!("{name}.weight"), [input, output])?;
-    let b = match &l.bias {
-        Some(b) => values(b.val(), &format!("{name}.bias"), [output])?,
-        None => vec![0.0; output],
-    };
-    Ok((w, b))
-}
-
 /// `[out][in]` row-major from `[in][out]` row-major.
 fn transposed(w: &[f32], input: usize, output: usize) -> Vec<f32> {
     let mut t = vec![0.0; w.len()];
@@ -280,30 +249,6 @@ fn transposed(w: &[f32], input: usize, output: usize) -> Vec<f32> {
         }
     }
     t
-}
-
-/// A convolution's (`[out][in][kh][kw]` weight, bias) after checking it is the plain
-/// stride-1, unpadded, ungrouped convolution the network uses.
-pub(crate) fn conv(
-    c: &Conv2d,
-    name: &str,
-    shape: [usize; 4],
-) -> Result<(Vec<f32>, Vec<f32>), FastError> {
-    if c.stride != [1, 1]
-        || c.dilation != [1, 1]
-        || c.groups != 1
-        || !matches!(c.padding, PaddingConfig2d::Valid)
-    {
-        return Err(FastError::Unsupported(format!(
-            "{name}: only stride 1, no dilation, groups or padding"
-        )));
-    }
-    let w = values(c.weight.val(), &format!("{name}.weight"), shape)?;
-    let b = match &c.bias {
-        Some(b) => values(b.val(), &format!("{name}.bias"), [shape[0]])?,
-        None => vec![0.0; shape[0]],
-    };
-    Ok((w, b))
 }
 
 /// Eval-mode BatchNorm as a per-channel (scale, shift): `y = x * scale + shift`.
@@ -357,26 +302,6 @@ fn check_pool(
         )));
     }
     Ok(())
-}
-
-/// The forget gate of a standard LSTM (sigmoid gates, tanh cell, no coupling, clipping or
-/// reversal) with `hidden` units; an error for any other kind.
-pub(crate) fn standard_lstm_forget_gate<'a>(
-    l: &'a Lstm,
-    name: &str,
-    hidden: usize,
-) -> Result<&'a burn::nn::GateController, FastError> {
-    let standard = matches!(l.gate_activation, Activation::Sigmoid(_))
-        && matches!(l.cell_activation, Activation::Tanh(_))
-        && matches!(l.hidden_activation, Activation::Tanh(_));
-    if l.d_hidden != hidden || l.reverse || l.clip.is_some() || l.input_forget || !standard {
-        return Err(FastError::Unsupported(format!(
-            "{name}: only the standard uncoupled, unclipped LSTM"
-        )));
-    }
-    l.forget_gate
-        .as_ref()
-        .ok_or_else(|| FastError::Unsupported(format!("{name}: no forget gate")))
 }
 
 fn lstm(l: &Lstm, name: &str, input: usize, hidden: usize) -> Result<LstmWeights, FastError> {
