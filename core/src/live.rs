@@ -26,6 +26,11 @@ use crate::skeleton::{ImagePlane, Pose};
 use crate::smooth::{OnlineSmoother, DEFAULT_HALF_WIDTH};
 use crate::synthesis::procedural::{ProceduralPerformer, Style};
 
+/// Score frames after the played one that anticipation reads: the model runs
+/// [`DEFAULT_HALF_WIDTH`] frames ahead (so the centered smoother adds no latency) and that
+/// frame's window needs its [`FUTURE_FRAMES`] future frames.
+pub const ANTICIPATION_FUTURE_FRAMES: usize = FUTURE_FRAMES + DEFAULT_HALF_WIDTH;
+
 /// What produces poses.
 #[derive(Clone)]
 pub enum Generator {
@@ -249,7 +254,7 @@ impl LiveEngine {
     }
 
     /// Anticipation mode: pushes the played frame with the score's frames after it (`future[0]`
-    /// is the next frame; 31 are used, fewer are zero padding); returns the pose of the played
+    /// is the next frame; [`ANTICIPATION_FUTURE_FRAMES`] are used, fewer are zero padding); returns the pose of the played
     /// frame itself.
     pub fn push_anticipated(
         &mut self,

@@ -16,8 +16,8 @@ use nice_plug_egui::{Frame, NiceEguiApp};
 use pianist_core::skeleton::{joint, Pose, JOINT_COUNT, LIMBS};
 
 use crate::params::{read_setting, write_setting, Mode, PianistParams};
+use crate::recording::{export_source, spawn_export};
 use crate::shared::{EditorView, Shared, ROLL_FRAMES, ROLL_NOW};
-use crate::worker::{export_source, spawn_export};
 
 /// Lowest key drawn in the roll (A0).
 const ROLL_LOW_KEY: u8 = 21;

@@ -21,9 +21,10 @@ pub mod bridge;
 pub mod clock;
 pub mod delay;
 pub mod editor;
-pub mod engine;
 pub mod osc;
+pub mod outputs;
 pub mod params;
+pub mod pose_source;
 pub mod recording;
 pub mod score;
 pub mod shared;
@@ -84,14 +85,14 @@ fn wanted_latency_samples(params: &PianistParams, shared: &Shared, sample_rate_h
         .engine_latency
         .load(std::sync::atomic::Ordering::Relaxed);
     let frames = shared::unpack_engine_latency(built, mode.index(), smoothing)
-        .unwrap_or_else(|| engine::latency_frames(mode, smoothing))
-        .min(engine::latency_frames(Mode::Live, true));
+        .unwrap_or_else(|| pose_source::latency_frames(mode, smoothing))
+        .min(pose_source::latency_frames(Mode::Live, true));
     (frames as i64 * sample_rate_hz).div_euclid(30) as u32
 }
 
 /// Largest latency any setting can ask for, in samples (sizes the delay line).
 fn max_latency_samples(sample_rate_hz: i64) -> usize {
-    let frames = engine::latency_frames(Mode::Live, true);
+    let frames = pose_source::latency_frames(Mode::Live, true);
     ((frames as i64 * sample_rate_hz).div_euclid(30) + 1) as usize
 }
 

@@ -1,14 +1,19 @@
 //! Arrangement recording: skeleton frames kept by arrangement position while the transport
-//! plays (playing a passage again replaces it), and the export of the whole arrangement.
+//! plays (playing a passage again replaces it), and the export of the whole arrangement (on
+//! its own thread, for the editor's button and for export on stop).
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use pianist_core::input::midi::frame_time_s;
 use pianist_core::io::motion::{
     write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource,
 };
 use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose};
+
+use crate::params::{read_setting, PianistParams};
+use crate::shared::Shared;
 
 /// One recorded skeleton frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -23,7 +28,7 @@ pub struct RecordedFrame {
 
 /// Frames by arrangement frame index.
 #[derive(Clone, Debug, Default)]
-pub struct Recording {
+pub struct ArrangementTake {
     /// Frames keyed by arrangement frame index (`floor(seconds * 30)`).
     frames: BTreeMap<i64, RecordedFrame>,
     /// The canvas of the pixel poses (the model's image plane).
@@ -46,7 +51,7 @@ pub enum ExportError {
     Write(#[from] MotionError),
 }
 
-impl Recording {
+impl ArrangementTake {
     /// Keeps a frame at its arrangement position, replacing what was there.
     pub fn insert(&mut self, frame_index: i64, frame: RecordedFrame, plane: ImagePlane) {
         self.frames.insert(frame_index, frame);
@@ -118,6 +123,43 @@ impl Recording {
     }
 }
 
+/// Provenance for exports: the score and the model.
+pub fn export_source(params: &PianistParams, shared: &Shared) -> MotionSource {
+    let score = read_setting(&params.score_path);
+    MotionSource {
+        midi: (!score.trim().is_empty()).then_some(score),
+        model: Some(shared.messages().model.clone()),
+        generator: Some(format!(
+            "Skeleton Pianist plugin {}",
+            env!("CARGO_PKG_VERSION")
+        )),
+        extra: Default::default(),
+    }
+}
+
+/// Exports the recording on a short-lived thread, so neither the editor nor the worker waits
+/// for the disk; the result goes to the editor's messages.
+pub fn spawn_export(shared: Arc<Shared>, path: PathBuf, source: MotionSource) {
+    let spawned = std::thread::Builder::new()
+        .name("skeleton-pianist-export".into())
+        .spawn(move || {
+            let snapshot = shared.recording().clone();
+            let message = match snapshot.export(&path, &source) {
+                Ok(count) => {
+                    shared.recording().mark_exported();
+                    format!("exported {count} frames to {}", path.display())
+                }
+                Err(e) => format!("export failed: {e}"),
+            };
+            shared.messages().export = message;
+            shared.repaint.request_repaint();
+        });
+    if let Err(e) = spawned {
+        // NOTE: without a thread there is no export; say so rather than write on this thread.
+        nice_plug::nice_error!("cannot start the export thread: {e}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,7 +174,7 @@ mod tests {
 
     #[test]
     fn replaying_replaces_and_export_marks_gaps() {
-        let mut rec = Recording::default();
+        let mut rec = ArrangementTake::default();
         let plane = ImagePlane::default();
         for i in 0..10 {
             rec.insert(i, frame(i as f64 / 30.0), plane);
@@ -154,7 +196,7 @@ mod tests {
         assert_eq!(back["frames"][12]["index"], 12);
         assert_eq!(back["frames"][12]["time_s"], 0.4);
         assert!(matches!(
-            Recording::default().export(&path, &MotionSource::default()),
+            ArrangementTake::default().export(&path, &MotionSource::default()),
             Err(ExportError::Empty)
         ));
     }

@@ -10,7 +10,7 @@ use pianist_core::input::midi::{
 };
 
 /// Future frames the engine takes after the played one.
-pub const FUTURE_FRAMES: usize = 31;
+pub const FUTURE_FRAMES: usize = pianist_core::live::ANTICIPATION_FUTURE_FRAMES;
 
 /// A loaded score.
 pub struct Score {

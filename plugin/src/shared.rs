@@ -1,5 +1,7 @@
-//! State shared by the worker and the editor (never touched by the audio thread): status
-//! counters, the newest skeleton for drawing, the arrangement recording and messages.
+//! State shared by the worker, the editor and the audio thread: status counters, the newest
+//! skeleton for drawing, the arrangement recording and messages. The audio thread touches only
+//! atomics of [`Status`] (it reads `engine_latency` and stores `latency_samples` in
+//! `process()`), never a lock.
 //!
 //! It lives as long as the plugin instance, so a restart of the worker (hosts deactivate and
 //! reactivate on latency or sample-rate changes) keeps the recording and the loaded model.
@@ -11,7 +13,7 @@ use atomic_float::AtomicF32;
 use crossbeam::atomic::AtomicCell;
 use pianist_core::skeleton::{ImagePlane, Pose};
 
-use crate::recording::Recording;
+use crate::recording::ArrangementTake;
 
 /// Editor width in logical pixels.
 pub const EDITOR_WIDTH: f64 = 980.0;
@@ -136,7 +138,7 @@ pub struct Shared {
     /// The editor's window state; editor-only work is skipped while it is closed.
     pub editor_state: Arc<nice_plug_egui::EguiEditorState>,
     /// Frames kept by arrangement position.
-    pub recording: Mutex<Recording>,
+    pub recording: Mutex<ArrangementTake>,
     /// Text for the editor.
     pub messages: Mutex<Messages>,
     /// The last model loaded, by spec, so worker restarts and mode changes reuse it.
@@ -155,7 +157,7 @@ impl Shared {
                 nice_plug::editor::dpi::LogicalSize::new(EDITOR_WIDTH, EDITOR_HEIGHT),
                 1.0,
             ),
-            recording: Mutex::new(Recording::default()),
+            recording: Mutex::new(ArrangementTake::default()),
             messages: Mutex::new(Messages::default()),
             model_cache: Mutex::new(None),
             repaint: nice_plug_egui::RepaintNotifier::new(),
@@ -163,7 +165,7 @@ impl Shared {
     }
 
     /// The recording, even if a thread panicked while holding it.
-    pub fn recording(&self) -> MutexGuard<'_, Recording> {
+    pub fn recording(&self) -> MutexGuard<'_, ArrangementTake> {
         self.recording.lock().unwrap_or_else(|e| e.into_inner())
     }
 

@@ -4,24 +4,21 @@
 //! Started at activation, stopped and joined at deactivation and drop. The audio thread never
 //! waits for it: when it falls behind, the queue fills and the audio thread drops records.
 
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pianist_core::input::frames::FrameInput;
-use pianist_core::io::motion::{JsonLinesWriter, MotionFrame, MotionSource};
-use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT};
+use pianist_core::live::LiveEngine;
+use pianist_core::skeleton::{ImagePlane, Pose, JOINT_COUNT};
 
 use crate::bridge::FrameReceiver;
-use crate::clock::{FrameRecord, FLAG_PLAYING};
-use crate::engine::{EngineChoice, PoseEngine};
-use crate::osc::{OscFrame, OscSender};
+use crate::clock::FrameRecord;
+use crate::outputs::Outputs;
 use crate::params::{read_setting, Mode, PianistParams};
-use crate::recording::RecordedFrame;
+use crate::pose_source::EngineChoice;
 use crate::score::{Score, FUTURE_FRAMES};
 use crate::shared::{EditorView, Shared, ROLL_FRAMES, ROLL_NOW};
 
@@ -39,8 +36,10 @@ const STATUS_EVERY_FRAMES: u64 = 30;
 /// Time constant of the running mean pose that motion scale works around, in frames.
 const MEAN_POSE_FRAMES: f32 = 60.0;
 
-/// Test hook: while the file this variable names exists, the worker takes no records (so the
-/// host tests can show that a stalled worker makes the audio thread drop, not block).
+/// Test hook (feature `test-hooks`, which only the tests enable): while the file this variable
+/// names exists, the worker takes no records (so the host tests can show that a stalled worker
+/// makes the audio thread drop, not block).
+#[cfg(feature = "test-hooks")]
 pub const STALL_ENV: &str = "SKELETON_PIANIST_TEST_STALL_FILE";
 
 /// A running worker; stopping joins the thread.
@@ -105,14 +104,6 @@ struct Applied {
     recording_jsonl: bool,
 }
 
-/// An open JSON Lines stream.
-struct JsonlStream {
-    /// Where it goes.
-    path: PathBuf,
-    /// The writer; recreated after a jump or loop, since indices must increase within one.
-    writer: JsonLinesWriter<BufWriter<File>>,
-}
-
 /// The worker's state.
 struct Worker {
     receiver: FrameReceiver,
@@ -121,7 +112,7 @@ struct Worker {
     /// Samples per second, for latency.
     sample_rate_hz: f32,
     /// The engine in use and what it was built for.
-    engine: Option<Box<dyn PoseEngine>>,
+    engine: Option<LiveEngine>,
     engine_choice: Option<EngineChoice>,
     /// Mode of the last frame.
     mode: Mode,
@@ -136,8 +127,8 @@ struct Worker {
     /// Settings in use.
     applied: Applied,
     last_settings_poll: Instant,
-    osc: Option<OscSender>,
-    jsonl: Option<JsonlStream>,
+    /// OSC, the arrangement recording and the JSON Lines stream.
+    outputs: Outputs,
     /// Running mean poses (pixels) for motion scale; `None` until the first pose after a reset.
     mean_px: Option<Pose>,
     /// The pose timeline was in playing frames (for export on stop).
@@ -172,8 +163,7 @@ impl Worker {
             history_count: 0,
             applied: Applied::default(),
             last_settings_poll: Instant::now() - SETTINGS_POLL,
-            osc: None,
-            jsonl: None,
+            outputs: Outputs::default(),
             mean_px: None,
             pose_playing: false,
             frames_since_status: 0,
@@ -225,9 +215,7 @@ impl Worker {
         if !stalled() {
             self.handle_queued(|_| started.elapsed() < DRAIN_ON_STOP);
         }
-        if let Some(stream) = self.jsonl.as_mut() {
-            let _ = stream.writer.flush();
-        }
+        self.outputs.flush();
         self.send_status();
     }
 
@@ -255,21 +243,15 @@ impl Worker {
             || now.osc_target != self.applied.osc_target
             || now.osc_enabled != self.applied.osc_enabled
         {
-            self.osc = None;
-            let mut messages = self.shared.messages();
-            messages.osc_error.clear();
-            if now.osc_enabled {
-                match OscSender::connect(now.osc_target.trim()) {
-                    Ok(sender) => self.osc = Some(sender),
-                    Err(e) => messages.osc_error = e.to_string(),
-                }
-            }
+            self.outputs
+                .connect_osc(&now.osc_target, now.osc_enabled, &self.shared);
         }
         if first
             || now.jsonl_path != self.applied.jsonl_path
             || now.recording_jsonl != self.applied.recording_jsonl
         {
-            self.open_jsonl(&now.jsonl_path, now.recording_jsonl);
+            self.outputs
+                .open_jsonl(&now.jsonl_path, now.recording_jsonl, &self.shared);
         }
         self.applied = now;
     }
@@ -294,35 +276,14 @@ impl Worker {
         }
     }
 
-    fn open_jsonl(&mut self, path: &str, record: bool) {
-        if let Some(mut old) = self.jsonl.take() {
-            let _ = old.writer.flush();
-        }
-        let path = path.trim();
-        let mut messages = self.shared.messages();
-        messages.jsonl.clear();
-        if path.is_empty() || !record {
-            return;
-        }
-        match open_append(Path::new(path)) {
-            Ok(file) => {
-                self.jsonl = Some(JsonlStream {
-                    path: PathBuf::from(path),
-                    writer: JsonLinesWriter::new(BufWriter::new(file), CoordFrame::Pixels),
-                });
-                messages.jsonl = format!("streaming to {path}");
-            }
-            Err(e) => messages.jsonl = format!("cannot open {path}: {e}"),
-        }
-    }
-
     /// Builds the engine for the current mode and settings if needed.
     fn ensure_engine(&mut self, mode: Mode, smoothing: bool) {
         let choice = EngineChoice { mode, smoothing };
         if self.engine.is_some() && self.engine_choice == Some(choice) {
             return;
         }
-        let (engine, label) = crate::engine::build(choice, &self.applied.model_path, &self.shared);
+        let (engine, label) =
+            crate::pose_source::build(choice, &self.applied.model_path, &self.shared);
         self.shared.messages().model = label;
         let latency = engine.latency_frames(mode == Mode::Anticipation);
         self.shared.status.engine_latency.store(
@@ -348,14 +309,8 @@ impl Worker {
                 engine.reset();
             }
             self.mean_px = None;
-            if self.jsonl.is_some() {
-                // Indices start over after a jump or loop: a new writer on the same file.
-                let (path, on) = (
-                    self.applied.jsonl_path.clone(),
-                    self.applied.recording_jsonl,
-                );
-                self.open_jsonl(&path, on);
-            }
+            // Indices start over after a jump or loop.
+            self.outputs.restart(&self.shared);
         }
         let status = &self.shared.status;
         self.mode = mode;
@@ -421,76 +376,18 @@ impl Worker {
             self.publish_view(frames_behind, &source, pose_px, plane);
         }
 
-        if let Some(osc) = self.osc.as_mut() {
-            let frame = OscFrame {
-                frame_index: source.frame_index,
-                host_time_s: source.host_time_s,
-                host_beats: source.host_beats,
-                pose_px,
-            };
-            match osc.send_frame(&frame, &plane) {
-                Ok(()) => {
-                    status.osc_sent.fetch_add(1, Ordering::Relaxed);
-                }
-                Err(e) => {
-                    status.osc_errors.fetch_add(1, Ordering::Relaxed);
-                    self.shared.messages().osc_error = e.to_string();
-                }
-            }
-        }
-
-        let playing = source.flags & FLAG_PLAYING != 0;
-        if playing && self.params.record.value() {
-            let mut recording = self.shared.recording();
-            recording.insert(
-                source.frame_index,
-                RecordedFrame {
-                    host_time_s: source.host_time_s,
-                    host_beats: source.host_beats,
-                    pose_px,
-                },
-                plane,
-            );
-            status
-                .recorded_frames
-                .store(recording.len(), Ordering::Relaxed);
-            drop(recording);
-            if let Some(stream) = self.jsonl.as_mut() {
-                let mut frame = MotionFrame::new(source.frame_index, source.host_time_s, pose_px);
-                frame.beat = source.host_beats.is_finite().then_some(source.host_beats);
-                match stream.writer.write_frame(&frame) {
-                    Ok(()) => {
-                        status.jsonl_frames.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Err(e) => {
-                        self.shared.messages().jsonl = format!("{}: {e}", stream.path.display());
-                        if e.kind() != std::io::ErrorKind::InvalidInput {
-                            self.jsonl = None;
-                        }
-                    }
-                }
-            }
-        }
+        let playing = source.is_playing();
+        self.outputs.send(
+            &source,
+            pose_px,
+            plane,
+            playing && self.params.record.value(),
+            &self.shared,
+        );
         if self.pose_playing && !playing {
-            // The transport stopped and the last playing frame is out: flush and maybe export.
-            if let Some(stream) = self.jsonl.as_mut() {
-                let _ = stream.writer.flush();
-            }
-            if self.params.export_on_stop.load(Ordering::Relaxed) {
-                let path = read_setting(&self.params.export_path);
-                spawn_export(
-                    self.shared.clone(),
-                    PathBuf::from(path),
-                    self.export_source(),
-                );
-            }
+            self.outputs.transport_stopped(&self.params, &self.shared);
         }
         self.pose_playing = playing;
-    }
-
-    /// Provenance written into exports.
-    fn export_source(&self) -> MotionSource {
-        export_source(&self.params, &self.shared)
     }
 
     /// Applies the motion-scale parameter around a running mean pose.
@@ -559,62 +456,22 @@ impl Worker {
         let latency = status.latency_samples.load(Ordering::Relaxed);
         let sent = status.osc_sent.load(Ordering::Relaxed);
         let inference_ms = status.inference_mean_us.load(Ordering::Relaxed) / 1000.0;
-        if let Some(osc) = self.osc.as_mut() {
-            if let Err(e) = osc.send_status(dropped, sent, latency, inference_ms) {
-                self.shared.messages().osc_error = e.to_string();
-            }
-        }
+        self.outputs
+            .send_status(dropped, sent, latency, inference_ms, &self.shared);
         let _ = self.sample_rate_hz;
     }
 }
 
-/// Provenance for exports: the score and the model.
-pub fn export_source(params: &PianistParams, shared: &Shared) -> MotionSource {
-    let score = read_setting(&params.score_path);
-    MotionSource {
-        midi: (!score.trim().is_empty()).then_some(score),
-        model: Some(shared.messages().model.clone()),
-        generator: Some(format!(
-            "Skeleton Pianist plugin {}",
-            env!("CARGO_PKG_VERSION")
-        )),
-        extra: Default::default(),
-    }
-}
-
-/// Exports the recording on a short-lived thread, so neither the editor nor the worker waits
-/// for the disk; the result goes to the editor's messages.
-pub fn spawn_export(shared: Arc<Shared>, path: PathBuf, source: MotionSource) {
-    let spawned = std::thread::Builder::new()
-        .name("skeleton-pianist-export".into())
-        .spawn(move || {
-            let snapshot = shared.recording().clone();
-            let message = match snapshot.export(&path, &source) {
-                Ok(count) => {
-                    shared.recording().mark_exported();
-                    format!("exported {count} frames to {}", path.display())
-                }
-                Err(e) => format!("export failed: {e}"),
-            };
-            shared.messages().export = message;
-            shared.repaint.request_repaint();
-        });
-    if let Err(e) = spawned {
-        // NOTE: without a thread there is no export; say so rather than write on this thread.
-        nice_plug::nice_error!("cannot start the export thread: {e}");
-    }
-}
-
 /// True while the stall test hook's file exists.
+#[cfg(feature = "test-hooks")]
 fn stalled() -> bool {
     std::env::var_os(STALL_ENV).is_some_and(|p| Path::new(&p).exists())
 }
 
-fn open_append(path: &Path) -> std::io::Result<File> {
-    std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
+/// Without the test hooks the worker never stalls on purpose.
+#[cfg(not(feature = "test-hooks"))]
+fn stalled() -> bool {
+    false
 }
 
 fn empty_record() -> FrameRecord {

@@ -8,6 +8,11 @@ use host_support::*;
 
 #[test]
 fn stalled_worker_makes_process_drop_and_count() {
+    if std::env::var_os(PLUGIN_PATH_ENV).is_some() {
+        // Another build (e.g. the release bundle) has no `test-hooks` feature, so no stall file.
+        eprintln!("skipping the stall test: {PLUGIN_PATH_ENV} names a build without test hooks");
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let stall = dir.path().join("stall");
     std::fs::write(&stall, b"").unwrap();

@@ -1,12 +1,10 @@
-//! The one place the plugin meets `core`'s streaming engine: a small trait the worker drives,
-//! its latency, and the construction of the engine for a mode.
+//! Where the worker's poses come from: `core`'s [`LiveEngine`] built for a mode and model, and
+//! the latency of each mode, known without building an engine.
 
 use std::sync::Arc;
 
-use pianist_core::input::frames::FrameInput;
 use pianist_core::live::{Generator, LiveEngine};
 use pianist_core::network::file::PianistModel;
-use pianist_core::skeleton::{ImagePlane, Pose};
 use pianist_core::synthesis::procedural::Style;
 
 use crate::params::Mode;
@@ -26,29 +24,6 @@ pub fn latency_frames(mode: Mode, smoothing: bool) -> usize {
     }
 }
 
-/// One pose out of the engine.
-#[derive(Clone, Copy, Debug)]
-pub struct PoseOut {
-    /// How many frames before the newest pushed frame this pose belongs to.
-    pub frames_behind: usize,
-    /// The pose in image-plane pixels.
-    pub pixels: Pose,
-}
-
-/// What the worker needs from a streaming engine.
-pub trait PoseEngine: Send {
-    /// Pushes a played frame; the future comes from the stream itself.
-    fn push_live(&mut self, frame: &FrameInput) -> Option<PoseOut>;
-    /// Pushes a played frame with the score's frames after it.
-    fn push_anticipated(&mut self, played: &FrameInput, future: &[FrameInput]) -> Option<PoseOut>;
-    /// Forgets the window and the recurrent state.
-    fn reset(&mut self);
-    /// The canvas of the pixel poses.
-    fn image_plane(&self) -> ImagePlane;
-    /// Frames between a played frame and its pose.
-    fn latency_frames(&self, anticipation: bool) -> usize;
-}
-
 /// What an engine was built for; a change rebuilds it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EngineChoice {
@@ -61,20 +36,13 @@ pub struct EngineChoice {
 /// Builds the engine for a choice; returns it with a label for the editor (the model in use,
 /// or why the chosen model could not be loaded). Models are cached in `shared`, so a restart of
 /// the worker or a mode change does not read the file again.
-pub fn build(
-    choice: EngineChoice,
-    model_path: &str,
-    shared: &Arc<Shared>,
-) -> (Box<dyn PoseEngine>, String) {
+pub fn build(choice: EngineChoice, model_path: &str, shared: &Arc<Shared>) -> (LiveEngine, String) {
     let generator_and_label = match choice.mode {
         Mode::Procedural => Ok((procedural(), "procedural performer".to_owned())),
         Mode::Live | Mode::Anticipation => model(model_path.trim(), shared),
     };
     let (generator, label) = generator_and_label.unwrap_or_else(|why| (procedural(), why));
-    (
-        Box::new(LiveEngine::new(generator, choice.smoothing)),
-        label,
-    )
+    (LiveEngine::new(generator, choice.smoothing), label)
 }
 
 /// The procedural performer's generator.
@@ -110,49 +78,53 @@ fn model_label(spec: &str) -> String {
     }
 }
 
-impl PoseEngine for LiveEngine {
-    fn push_live(&mut self, frame: &FrameInput) -> Option<PoseOut> {
-        LiveEngine::push_live(self, frame).map(|out| PoseOut {
-            frames_behind: out.frames_behind,
-            pixels: out.pixels,
-        })
-    }
-
-    fn push_anticipated(&mut self, played: &FrameInput, future: &[FrameInput]) -> Option<PoseOut> {
-        LiveEngine::push_anticipated(self, played, future).map(|out| PoseOut {
-            frames_behind: out.frames_behind,
-            pixels: out.pixels,
-        })
-    }
-
-    fn reset(&mut self) {
-        LiveEngine::reset(self);
-    }
-
-    fn image_plane(&self) -> ImagePlane {
-        LiveEngine::image_plane(self)
-    }
-
-    fn latency_frames(&self, anticipation: bool) -> usize {
-        LiveEngine::latency_frames(self, anticipation)
-    }
-}
-
 #[cfg(test)]
 mod tests {
+    use pianist_core::input::frames::FrameInput;
+
     use super::*;
 
     #[test]
-    fn latency_matches_the_core_engine() {
+    fn each_modes_latency_is_when_its_engine_delivers_the_first_pose() {
+        let shared = Shared::new();
+        let frame = FrameInput::default();
+        let future = [FrameInput::default(); crate::score::FUTURE_FRAMES];
         for smoothing in [false, true] {
-            let engine = LiveEngine::new(procedural(), smoothing);
-            assert_eq!(
-                engine.latency_frames(false),
-                latency_frames(Mode::Procedural, smoothing)
-            );
+            for mode in [Mode::Live, Mode::Anticipation, Mode::Procedural] {
+                let (mut engine, label) = build(EngineChoice { mode, smoothing }, "", &shared);
+                let expected_label = match mode {
+                    Mode::Procedural => "procedural performer",
+                    _ => "embedded default model",
+                };
+                assert_eq!(label, expected_label);
+                let anticipation = mode == Mode::Anticipation;
+                let expected = latency_frames(mode, smoothing);
+                assert_eq!(engine.latency_frames(anticipation), expected, "{mode:?}");
+                let mut pushed = 0;
+                let first = loop {
+                    pushed += 1;
+                    let out = if anticipation {
+                        engine.push_anticipated(&frame, &future)
+                    } else {
+                        engine.push_live(&frame)
+                    };
+                    if let Some(out) = out {
+                        break out;
+                    }
+                    assert!(pushed < 100, "{mode:?}: no pose");
+                };
+                assert_eq!(
+                    first.frames_behind, expected,
+                    "{mode:?} smoothing {smoothing}"
+                );
+                assert_eq!(pushed - 1, expected, "{mode:?} smoothing {smoothing}");
+            }
         }
-        assert_eq!(latency_frames(Mode::Live, true), 31);
-        assert_eq!(latency_frames(Mode::Live, false), 29);
-        assert_eq!(latency_frames(Mode::Anticipation, true), 0);
+        // Live mode waits for the window's future half and the smoother's.
+        assert_eq!(latency_frames(Mode::Live, false), LIVE_FUTURE_FRAMES);
+        assert_eq!(
+            latency_frames(Mode::Live, true),
+            LIVE_FUTURE_FRAMES + SMOOTHING_FRAMES
+        );
     }
 }
