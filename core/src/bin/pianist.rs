@@ -664,7 +664,7 @@ fn run_demo(out_dir: &Path) -> Result<()> {
     let composition = pianist_core::synthesis::compose::compose(DEMO_SEED, DEMO_SECONDS);
     let midi_path = out_dir.join("demo.mid");
     let bytes = pianist_core::synthesis::compose::to_midi_bytes(&composition);
-    pianist_core::io::motion::write_atomically(&midi_path, |w| w.write_all(&bytes))?;
+    pianist_core::io::atomic::write_atomically(&midi_path, |w| w.write_all(&bytes))?;
     let piece: Piece = synthetic_piece(DEMO_SEED, DEMO_SECONDS);
     let model = PianistModel::embedded_default();
     let started = Instant::now();

@@ -77,7 +77,7 @@ pub enum EvalError {
     },
     /// A report could not be written.
     #[error(transparent)]
-    Write(#[from] crate::io::motion::MotionError),
+    Write(#[from] crate::io::atomic::AtomicWriteError),
     /// The chart could not be drawn.
     #[error("{path}: cannot draw the chart: {reason}")]
     Chart {
@@ -954,7 +954,7 @@ impl LopoReport {
     /// Writes [`LopoReport::markdown`] to a file (atomically).
     pub fn write_markdown(&self, path: &Path) -> Result<(), EvalError> {
         let text = self.markdown();
-        crate::io::motion::write_atomically(path, |w| w.write_all(text.as_bytes()))?;
+        crate::io::atomic::write_atomically(path, |w| w.write_all(text.as_bytes()))?;
         Ok(())
     }
 
@@ -976,7 +976,7 @@ impl LopoReport {
                 path: path.to_owned(),
                 reason: e.to_string(),
             })?;
-        crate::io::motion::write_atomically(path, |out| out.write_all(&png))?;
+        crate::io::atomic::write_atomically(path, |out| out.write_all(&png))?;
         Ok(())
     }
 

@@ -1,3 +1,5 @@
-//! Files in and out: the motion formats (the project's JSON, CSV, JSON Lines, OpenPose import).
+//! Files in and out: atomic writes, and the motion formats (the project's JSON, CSV, JSON
+//! Lines, OpenPose import).
 
+pub mod atomic;
 pub mod motion;

@@ -193,7 +193,7 @@ impl PianistModel {
             reason,
         };
         let bytes = self.to_bytes().map_err(write_error)?;
-        crate::io::motion::write_atomically(path, |w| w.write_all(&bytes))
+        crate::io::atomic::write_atomically(path, |w| w.write_all(&bytes))
             .map_err(|e| write_error(e.to_string()))
     }
 

@@ -24,7 +24,8 @@ use crate::input::hands::{assign_hands, Hand};
 use crate::input::metric::{Beat, BeatKind};
 use crate::input::midi::{Note, PedalChange};
 use crate::input::piece::Piece;
-use crate::io::motion::{read_motion_json, write_atomically, MotionClip, MotionError};
+use crate::io::atomic::{write_atomically, AtomicWriteError};
+use crate::io::motion::{read_motion_json, MotionClip, MotionError};
 use crate::skeleton::{joint, CoordFrame, ImagePlane, Pose, JOINT_COUNT, LIMBS};
 
 /// Seconds of piano roll shown at once, the current time in the middle.
@@ -52,9 +53,12 @@ const BLACK_KEY_ROW_RGB: [u8; 3] = [28, 28, 38];
 /// Why a video could not be made. Every message is one line naming the file at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
-    /// A motion file could not be read, or an output file could not be written.
+    /// A motion file could not be read.
     #[error(transparent)]
     Motion(#[from] MotionError),
+    /// An output file could not be written.
+    #[error(transparent)]
+    Write(#[from] AtomicWriteError),
     /// The background image could not be read or decoded.
     #[error("{path}: cannot read the background image: {reason}")]
     Background {

@@ -500,7 +500,7 @@ fn save_checkpoint(
         history: history.to_vec(),
     };
     let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(dir, e))?;
-    crate::io::motion::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
+    crate::io::atomic::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
         .map_err(|e| checkpoint_error(dir, e))?;
     write_loss_csv(&dir.join("loss.csv"), history).map_err(|e| checkpoint_error(dir, e))
 }
@@ -509,8 +509,8 @@ fn save_checkpoint(
 pub fn write_loss_csv(
     path: &Path,
     history: &[EpochRecord],
-) -> Result<(), crate::io::motion::MotionError> {
-    crate::io::motion::write_atomically(path, |w| {
+) -> Result<(), crate::io::atomic::AtomicWriteError> {
+    crate::io::atomic::write_atomically(path, |w| {
         writeln!(w, "epoch,loss,joint_mae,frames_per_s")?;
         for r in history {
             writeln!(
