@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
-use pianist_core::eval::{
-    find_asap_performances, load_asap_pieces, run_lopo, spread_selection, Condition, EvalDataset,
-    EvalPiece, LopoEvent, LopoOptions,
+use pianist_core::eval::asap::{find_asap_performances, load_asap_pieces, spread_selection};
+use pianist_core::eval::lopo::{
+    run_lopo, Condition, EvalDataset, EvalPiece, LopoEvent, LopoOptions,
 };
 use pianist_core::input::piece::PieceOptions;
 use pianist_core::training::dataset::{style_presets, synthetic_piece};
