@@ -16,7 +16,7 @@ use std::sync::Arc;
 
 use crate::input::frames::FrameInput;
 use crate::input::hands::HandSplitter;
-use crate::input::midi::FPS;
+use crate::input::time::FPS;
 use crate::input::window::{FrameRing, MetricMode, FUTURE_FRAMES, METRIC_LEN, ROLL_LEN};
 use crate::network::fast::FastStream;
 use crate::network::file::PianistModel;

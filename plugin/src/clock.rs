@@ -6,14 +6,14 @@
 //! closure (the lock-free queue in [`crate::bridge`]).
 //!
 //! Frame `k` covers the samples `s` with `floor(s * 30 / sample_rate) == k` of the timeline, the
-//! sample-level version of [`pianist_core::input::midi::frame_of`]. While the transport plays the
+//! sample-level version of [`pianist_core::input::time::frame_of`]. While the transport plays the
 //! timeline is the arrangement position; while it is stopped (or the host reports none) a
 //! free-running sample clock continues from where the transport was, so a live keyboard still
 //! moves the skeleton.
 
 use pianist_core::input::frames::{FrameInput, KeySet};
 use pianist_core::input::metric::{Meter, MetricClass};
-use pianist_core::input::midi::FPS;
+use pianist_core::input::time::FPS;
 
 /// Flag: the record starts a new stretch of the timeline (transport started, jumped or looped):
 /// the worker resets its window and LSTM state before using it.

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use pianist_core::input::midi::frame_time_s;
+use pianist_core::input::time::frame_time_s;
 use pianist_core::io::motion::{
     write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource,
 };

@@ -5,9 +5,8 @@ use std::path::Path;
 
 use pianist_core::input::frames::{apply_sustain, frames_from_notes, FrameInput};
 use pianist_core::input::metric::beats_from_tempo_map;
-use pianist_core::input::midi::{
-    frame_of, read_midi_file, MidiError, TempoMap, TrackSelection, FPS,
-};
+use pianist_core::input::midi::{read_midi_file, MidiError, TempoMap, TrackSelection};
+use pianist_core::input::time::{frame_of, FPS};
 
 /// Future frames the engine takes after the played one.
 pub const FUTURE_FRAMES: usize = pianist_core::live::ANTICIPATION_FUTURE_FRAMES;

@@ -99,7 +99,7 @@ impl EvalDataset {
             for (k, perf) in piece.performances.iter_mut().enumerate() {
                 if let Some(s) = clip_s {
                     perf.frames
-                        .truncate((s * crate::input::midi::FPS).round().max(1.0) as usize);
+                        .truncate((s * crate::input::time::FPS).round().max(1.0) as usize);
                 }
                 let perf_name = perf
                     .midi_path

@@ -5,7 +5,8 @@
 //! builds them without allocating.
 
 use crate::input::metric::{frame_classes, Beat, MetricClass};
-use crate::input::midi::{frame_of, Note};
+use crate::input::midi::Note;
+use crate::input::time::frame_of;
 
 /// A set of MIDI keys 0..=127 as a 128-bit mask.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]

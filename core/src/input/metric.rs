@@ -6,7 +6,8 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::input::midi::{Performance, FPS};
+use crate::input::midi::Performance;
+use crate::input::time::FPS;
 
 /// Whether a beat starts a bar.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -8,19 +8,7 @@ use std::path::{Path, PathBuf};
 
 use midly::{MetaMessage, MidiMessage, Smf, Timing, TrackEventKind};
 
-/// Video frame rate of every skeleton stream.
-pub const FPS: f64 = 30.0;
-
-/// The video frame a time belongs to: `trunc(t / (1/30))`, computed in f64 exactly as the
-/// authors' code does (`t * 30` rounds differently for a few times).
-pub fn frame_of(time_s: f64) -> i64 {
-    (time_s / (1.0 / FPS)).trunc() as i64
-}
-
-/// Start time of a frame in seconds.
-pub fn frame_time_s(frame: i64) -> f64 {
-    frame as f64 / FPS
-}
+use super::time::frame_of;
 
 /// One played note.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -9,7 +9,8 @@ use crate::input::metric::{
     beat_position_at, beats_constant, beats_from_tempo_map, read_asap_annotations, Beat, Meter,
     MetricError,
 };
-use crate::input::midi::{frame_time_s, read_midi_file, MidiError, Performance, TrackSelection};
+use crate::input::midi::{read_midi_file, MidiError, Performance, TrackSelection};
+use crate::input::time::frame_time_s;
 use crate::io::motion::{MotionClip, MotionFrame};
 use crate::skeleton::{CoordFrame, ImagePlane, Pose};
 
@@ -122,7 +123,7 @@ pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceErr
     } else if let Some(path) = annotations {
         (read_asap_annotations(&path)?, BeatSource::Annotations(path))
     } else if let Some((bpm, meter)) = options.constant_tempo {
-        let end = performance.frame_count() as f64 / crate::input::midi::FPS;
+        let end = performance.frame_count() as f64 / crate::input::time::FPS;
         (
             beats_constant(bpm, meter, 0.0, end),
             BeatSource::Constant { bpm, meter },

@@ -385,8 +385,9 @@ fn clip_end_s(clip: &MotionClip) -> f64 {
 mod tests {
     use super::*;
     use crate::input::metric::{beats_constant, Meter};
-    use crate::input::midi::{frame_time_s, Performance, TempoMap};
+    use crate::input::midi::{Performance, TempoMap};
     use crate::input::piece::BeatSource;
+    use crate::input::time::frame_time_s;
     use crate::io::motion::MotionFrame;
 
     /// The reference pose of the motion JSON docs, in pixels.

@@ -53,7 +53,8 @@ use serde::{Deserialize, Serialize};
 use crate::input::frames::{FrameInput, KeySet};
 use crate::input::hands::{assign_hands, handed_frames, Hand, HandSplitter, HandedFrame};
 use crate::input::metric::{Beat, MetricClass};
-use crate::input::midi::{Note, FPS};
+use crate::input::midi::Note;
+use crate::input::time::FPS;
 use crate::skeleton::{joint, Pose, JOINT_COUNT};
 
 /// Fixed time step of the dynamics: one video frame.
@@ -1449,7 +1450,8 @@ mod tests {
 
     #[test]
     fn calibrated_against_the_authors_model_outputs() {
-        use crate::input::midi::{frame_of, read_midi_file, TrackSelection};
+        use crate::input::midi::{read_midi_file, TrackSelection};
+        use crate::input::time::frame_of;
         use crate::skeleton::JOINT_NAMES;
         let dir = std::path::Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),

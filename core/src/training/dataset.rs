@@ -5,8 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use crate::generate::{generate, GenerateOptions};
-use crate::input::midi::{Performance, TempoMap, FPS};
+use crate::input::midi::{Performance, TempoMap};
 use crate::input::piece::{BeatSource, Piece};
+use crate::input::time::FPS;
 use crate::io::motion::{read_motion_json, read_openpose_dir, MotionClip, MotionError};
 use crate::network::file::PianistModel;
 use crate::skeleton::{CoordFrame, ImagePlane, Normalization, Pose, JOINT_COUNT};

@@ -11,7 +11,7 @@ use serde_json::Value;
 
 use super::json::{f32_overflow, FrameIn, FrameOut, MotionFormatter};
 use super::{frame_problem, MotionClip, MotionError, MotionFrame};
-use crate::input::midi::FPS;
+use crate::input::time::FPS;
 use crate::skeleton::CoordFrame;
 
 /// Streams frames as JSON Lines, one object per `write_frame`, for recording live.

@@ -8,7 +8,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use super::{MotionClip, MotionError, MotionFrame};
-use crate::input::midi::{frame_time_s, FPS};
+use crate::input::time::{frame_time_s, FPS};
 use crate::skeleton::{CoordFrame, Pose, JOINT_COUNT};
 
 /// Largest span of frame numbers an OpenPose directory may cover (about 92 hours at 30 fps):
