@@ -218,11 +218,7 @@ mod tests {
             },
         );
         assert_eq!(a.len(), 70);
-        for (x, y) in a.iter().zip(&b) {
-            for (u, v) in x.to_interleaved().iter().zip(y.to_interleaved()) {
-                assert!((u - v).abs() < 1e-5);
-            }
-        }
+        crate::test_support::assert_poses_close(&a, &b, 1e-5, "chunked vs whole");
         let compat = generate(
             &model,
             &frames,
@@ -248,11 +244,12 @@ mod tests {
             let fast = run_model(&model, &frames, range.clone(), &options);
             let burn = run_model_burn(&model, &frames, range.clone(), &options);
             assert_eq!(fast.len(), range.len());
-            for (x, y) in fast.iter().zip(&burn) {
-                for (u, v) in x.to_interleaved().iter().zip(y.to_interleaved()) {
-                    assert!((u - v).abs() < 1e-5, "{range:?}: {u} vs {v}");
-                }
-            }
+            crate::test_support::assert_poses_close(
+                &fast,
+                &burn,
+                1e-5,
+                &format!("fast vs burn, {range:?}"),
+            );
         }
         // The fast path refuses per-window statistics; run_model is then burn's window path.
         model.net.batch_norm_per_window = true;

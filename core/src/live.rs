@@ -330,6 +330,7 @@ mod tests {
     use crate::generate::{generate, GenerateOptions};
     use crate::network::fast_net_for;
     use crate::network::model::ModelConfig;
+    use crate::test_support::assert_poses_close;
 
     fn piece(n: usize) -> Vec<FrameInput> {
         (0..n)
@@ -356,15 +357,9 @@ mod tests {
             }
         }
         assert_eq!(outputs.len(), 80 - 31);
-        for (frame, pose) in outputs {
-            for (a, b) in pose
-                .to_interleaved()
-                .iter()
-                .zip(offline[frame].to_interleaved())
-            {
-                assert!((a - b).abs() < 1e-5, "frame {frame}");
-            }
-        }
+        let (frames_out, live): (Vec<usize>, Vec<Pose>) = outputs.into_iter().unzip();
+        assert_eq!(frames_out, (0..80 - 31).collect::<Vec<_>>());
+        assert_poses_close(&live, &offline[..80 - 31], 1e-5, "live vs offline");
         // After a reset the engine starts over, as at the start of a piece.
         engine.reset();
         assert!(engine.push_live(&frames[0]).is_none());
@@ -402,21 +397,22 @@ mod tests {
         assert_eq!(engine.latency_frames(true), 0);
         // With the score equal to the performance, every played frame gets its offline pose
         // at once (the last 2 frames would need poses past the end).
+        let mut anticipated = Vec::new();
         for i in 0..frames.len() - 2 {
             let future = &frames[i + 1..(i + 32).min(frames.len())];
             let out = engine
                 .push_anticipated(&frames[i], future)
                 .expect("zero latency");
             assert_eq!(out.frames_behind, 0);
-            for (a, b) in out
-                .normalized
-                .to_interleaved()
-                .iter()
-                .zip(offline[i].to_interleaved())
-            {
-                assert!((a - b).abs() < 1e-5, "frame {i}: {a} vs {b}");
-            }
+            anticipated.push(out.normalized);
         }
+        let played = frames.len() - 2;
+        assert_poses_close(
+            &anticipated,
+            &offline[..played],
+            1e-5,
+            "anticipated vs offline",
+        );
     }
 
     #[test]
@@ -468,21 +464,20 @@ mod tests {
             };
             let mut engine = LiveEngine::new(Generator::Model(model), false);
             assert_eq!(matches!(engine.core, Core::Fast(_)), fast);
-            let mut worst = 0.0f32;
+            let mut live = Vec::new();
             for (i, f) in unhinted.iter().enumerate() {
                 if let Some(out) = engine.push_live(f) {
-                    let frame = i - out.frames_behind;
-                    for (a, b) in out
-                        .normalized
-                        .to_interleaved()
-                        .iter()
-                        .zip(reference[frame].to_interleaved())
-                    {
-                        worst = worst.max((a - b).abs());
-                    }
+                    assert_eq!(i - out.frames_behind, live.len());
+                    live.push(out.normalized);
                 }
             }
-            assert!(worst < 1e-4, "fast {fast}: {worst}");
+            assert!(!live.is_empty());
+            assert_poses_close(
+                &live,
+                &reference[..live.len()],
+                1e-4,
+                &format!("fast {fast}: live vs offline"),
+            );
         }
     }
 
@@ -496,22 +491,15 @@ mod tests {
         let offline = generate(&model, &frames, &GenerateOptions::default());
         let mut engine = LiveEngine::new(Generator::Model(model), true);
         assert!(matches!(engine.core, Core::Model(_)));
-        let mut compared = 0;
+        let mut live = Vec::new();
         for (i, f) in frames.iter().enumerate() {
             if let Some(out) = engine.push_live(f) {
-                let frame = i - out.frames_behind;
-                let diff = out
-                    .normalized
-                    .to_interleaved()
-                    .iter()
-                    .zip(offline[frame].to_interleaved())
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f32::max);
-                assert!(diff < 1e-5, "frame {frame}: {diff}");
-                compared += 1;
+                assert_eq!(i - out.frames_behind, live.len());
+                live.push(out.normalized);
             }
         }
-        assert_eq!(compared, 40 - 31);
+        assert_eq!(live.len(), 40 - 31);
+        assert_poses_close(&live, &offline[..live.len()], 1e-5, "burn live vs offline");
     }
 
     #[test]

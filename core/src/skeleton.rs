@@ -80,6 +80,20 @@ impl Pose {
         out
     }
 
+    /// The largest coordinate difference to another pose (NaN when either has a NaN), for
+    /// comparing evaluators and streams with each other.
+    pub fn max_abs_diff(&self, other: &Pose) -> f32 {
+        self.joints
+            .iter()
+            .flatten()
+            .zip(other.joints.iter().flatten())
+            .map(|(a, b)| (a - b).abs())
+            .fold(
+                0.0,
+                |worst, d| if d.is_nan() || d > worst { d } else { worst },
+            )
+    }
+
     /// True when every coordinate is a finite number.
     pub fn is_finite(&self) -> bool {
         self.joints.iter().flatten().all(|v| v.is_finite())

@@ -9,6 +9,7 @@ use crate::input::frames::FrameInput;
 use crate::input::metric::MetricClass;
 use crate::network::file::PianistModel;
 use crate::network::model::{default_device, ModelConfig};
+use crate::skeleton::Pose;
 
 /// A model with random weights and random BatchNorm statistics (so folding is exercised).
 pub fn random_model(config: ModelConfig) -> PianistModel {
@@ -58,6 +59,16 @@ pub fn random_piece(n: usize, seed: u64) -> Vec<FrameInput> {
             f
         })
         .collect()
+}
+
+/// Asserts that two pose sequences are equally long and agree to `tolerance` in every
+/// coordinate (a NaN fails); `what` names the comparison in the message.
+pub fn assert_poses_close(a: &[Pose], b: &[Pose], tolerance: f32, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: pose counts differ");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        let diff = x.max_abs_diff(y);
+        assert!(diff < tolerance, "{what}: pose {i} differs by {diff}");
+    }
 }
 
 /// Largest absolute difference of two equally long slices.

@@ -17,13 +17,10 @@ fn data_dir() -> Option<PathBuf> {
     if dir.join("model.npz").exists() {
         return Some(dir);
     }
-    if std::env::var("CI").as_deref() == Ok("true") {
-        panic!(
-            "{}: the authors' model and reference outputs are missing (CI=true)",
-            dir.display()
-        );
-    }
-    eprintln!("skipping: {} not found", dir.display());
+    pianist_tests::skip_unless_ci(format!(
+        "{}: the authors' model and reference outputs are missing",
+        dir.display()
+    ));
     None
 }
 

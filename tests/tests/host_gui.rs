@@ -2,14 +2,14 @@
 //! plugin processes notes, and saves a screenshot to `target/host-tests/editor.png`.
 //!
 //! Its own test binary, because it sets `DISPLAY` for the process. Skipped with a message where
-//! Xvfb is not installed, on non-Linux systems, or with `PIANIST_GUI_TEST=0`; it needs no
-//! project data.
+//! Xvfb is not installed (a failure under CI), on non-Linux systems, or with
+//! `PIANIST_GUI_TEST=0`; it needs no project data.
 
 mod host_support;
 
 #[cfg(target_os = "linux")]
 #[test]
-fn editor_opens_under_xvfb_and_draws_the_skeleton() {
+fn editor_opens_under_xvfb_and_draws_the_skeleton_where_the_pose_puts_it() {
     use std::path::Path;
     use std::process::{Command, Stdio};
     use std::time::{Duration, Instant};
@@ -30,7 +30,9 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
         .status()
         .is_err()
     {
-        eprintln!("skipping the editor test: Xvfb is not installed (apt-get install xvfb)");
+        pianist_tests::skip_unless_ci(
+            "the editor test: Xvfb is not installed (apt-get install xvfb)",
+        );
         return;
     }
     let display_number = 50 + std::process::id() % 400;
@@ -124,7 +126,34 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
     }
     events.sort_by_key(|e| e.0);
     let (width, height) = (size.width.min(1000), size.height.min(680));
-    let mut png_rgb = Vec::new();
+    // The screen as RGB rows of `width` pixels.
+    let grab = || -> Vec<u8> {
+        // SAFETY: the image comes from the live display and is freed after copying.
+        unsafe {
+            let image = (x.XGetImage)(
+                display,
+                root,
+                0,
+                0,
+                width,
+                height,
+                (x.XAllPlanes)(),
+                xlib::ZPixmap,
+            );
+            assert!(!image.is_null(), "cannot read the screen");
+            let img = &*image;
+            let mut rgb = Vec::with_capacity((img.width * img.height * 3) as usize);
+            for y in 0..img.height {
+                for x_ in 0..img.width {
+                    let offset = (y * img.bytes_per_line + x_ * 4) as usize;
+                    let p = std::slice::from_raw_parts(img.data.add(offset) as *const u8, 4);
+                    rgb.extend([p[2], p[1], p[0]]);
+                }
+            }
+            (x.XDestroyImage)(image);
+            rgb
+        }
+    };
     let start = Instant::now();
     loop {
         processor.run(
@@ -138,41 +167,87 @@ fn editor_opens_under_xvfb_and_draws_the_skeleton() {
         );
         plugin.pump();
         std::thread::sleep(Duration::from_millis(300));
-        // SAFETY: the image comes from the live display and is freed after copying.
-        let colors = unsafe {
-            let image = (x.XGetImage)(
-                display,
-                root,
-                0,
-                0,
-                width,
-                height,
-                (x.XAllPlanes)(),
-                xlib::ZPixmap,
-            );
-            assert!(!image.is_null(), "cannot read the screen");
-            let img = &*image;
-            png_rgb.clear();
-            let mut distinct = std::collections::HashSet::new();
-            for y in 0..img.height {
-                for x_ in 0..img.width {
-                    let offset = (y * img.bytes_per_line + x_ * 4) as usize;
-                    let p = std::slice::from_raw_parts(img.data.add(offset) as *const u8, 4);
-                    png_rgb.extend([p[2], p[1], p[0]]);
-                    if (x_ + y) % 7 == 0 {
-                        distinct.insert((p[2], p[1], p[0]));
-                    }
-                }
-            }
-            (x.XDestroyImage)(image);
-            distinct.len()
-        };
+        let rgb = grab();
+        let colors: std::collections::HashSet<&[u8]> = rgb
+            .chunks_exact(3)
+            .enumerate()
+            .filter(|(i, _)| i % 7 == 0)
+            .map(|(_, p)| p)
+            .collect();
         // A drawn editor has many colors (text, skeleton, notes); a black window has one.
-        if colors > 20 {
+        if colors.len() > 20 {
             break;
         }
         assert!(start.elapsed() < DEADLINE, "the editor never drew anything");
     }
+
+    // No more frames: the editor keeps showing the last pose, which OSC sent last.
+    let frames = osc.wait_quiet();
+    let last = frames.last().expect("OSC frames while playing");
+    for _ in 0..4 {
+        plugin.pump();
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let png_rgb = grab();
+    let at = |px: usize, py: usize| -> [u8; 3] {
+        let i = 3 * (py * width as usize + px);
+        [png_rgb[i], png_rgb[i + 1], png_rgb[i + 2]]
+    };
+    // The skeleton panel is the editor's first widget, filled with its background colour
+    // (24, 26, 30): its top-left is the first such pixel, its height the run down its left side.
+    const PANEL_RGB: [u8; 3] = [24, 26, 30];
+    let panel = (0..height as usize)
+        .flat_map(|py| (0..width as usize).map(move |px| (px, py)))
+        .filter(|&(px, py)| at(px, py) == PANEL_RGB);
+    let left = panel
+        .clone()
+        .map(|(px, _)| px)
+        .min()
+        .expect("no skeleton panel");
+    let top = panel.map(|(_, py)| py).min().unwrap();
+    let mut bottom = top + 8;
+    while bottom + 1 < height as usize && at(left + 2, bottom + 1) == PANEL_RGB {
+        bottom += 1;
+    }
+    let panel_h = (bottom + 1 - top) as f32;
+    // The panel is 540 x 360 points, the 720 x 480 image plane (the procedural performer's) at
+    // 3/4 scale, so a joint at unit coordinates (u, v) is drawn at top-left + (u, v) x size.
+    let panel_w = panel_h * 1.5;
+    let white = |p: [u8; 3]| p.iter().all(|&c| c >= 230);
+    let mut missing = Vec::new();
+    for j in 0..8 {
+        let (u, v) = (last.coords[2 * j], last.coords[2 * j + 1]);
+        assert!(
+            (0.0..=1.0).contains(&u) && (0.0..=1.0).contains(&v),
+            "joint {j} off the canvas"
+        );
+        let cx = left as f32 + u * panel_w;
+        let cy = top as f32 + v * panel_h;
+        // Each joint is a white dot (radius 3 px at this scale) centred on its position.
+        let dot = (-1..=1).any(|dy: i32| {
+            (-1..=1).any(|dx: i32| {
+                white(at(
+                    (cx.round() as i32 + dx) as usize,
+                    (cy.round() as i32 + dy) as usize,
+                ))
+            })
+        });
+        if !dot {
+            missing.push((j, cx, cy, at(cx as usize, cy as usize)));
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "no white joint dot where the pose puts it (joint, x, y, pixel): {missing:?}; panel \
+         at ({left}, {top}), {panel_w} x {panel_h}"
+    );
+    // Dots, not a white panel: white covers a small part of it.
+    let white_share = (top..=bottom)
+        .flat_map(|py| (left..left + panel_w as usize).map(move |px| (px, py)))
+        .filter(|&(px, py)| white(at(px, py)))
+        .count() as f32
+        / (panel_w * panel_h);
+    assert!(white_share < 0.05, "{white_share} of the panel is white");
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/host-tests/editor.png");
     let file = std::fs::File::create(&path).unwrap();
     let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);

@@ -818,11 +818,7 @@ mod tests {
         };
         let burn = crate::generate::run_model_burn(&model, &frames, 5..45, &options);
         assert_eq!(ours.len(), 40);
-        for (a, b) in ours.iter().zip(&burn) {
-            for (u, v) in a.to_interleaved().iter().zip(b.to_interleaved()) {
-                assert!((u - v).abs() < 1e-4, "{u} vs {v}");
-            }
-        }
+        crate::test_support::assert_poses_close(&ours, &burn, 1e-4, "Chainer order vs burn");
         // Threads share a chunk's windows without changing a bit.
         assert_eq!(net.generate_raw(&frames, 5..45, 1), ours);
     }
@@ -843,10 +839,6 @@ mod tests {
             ..Default::default()
         };
         let burn = crate::generate::run_model_burn(&model, &frames, 0..40, &options);
-        for (a, b) in ours.iter().zip(&burn) {
-            for (u, v) in a.to_interleaved().iter().zip(b.to_interleaved()) {
-                assert!((u - v).abs() < 1e-4, "{u} vs {v}");
-            }
-        }
+        crate::test_support::assert_poses_close(&ours, &burn, 1e-4, "Chainer order vs burn");
     }
 }

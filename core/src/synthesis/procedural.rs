@@ -1458,11 +1458,10 @@ mod tests {
             "/../../shared/data/skeleton-pianist-2019/example"
         ));
         if !dir.is_dir() {
-            let msg = format!("example MIDI files missing at {}", dir.display());
-            if std::env::var("CI").is_ok_and(|v| v == "true") {
-                panic!("{msg}");
-            }
-            eprintln!("skipping calibration test: {msg}");
+            pianist_tests::skip_unless_ci(format!(
+                "calibration test: example MIDI files missing at {}",
+                dir.display()
+            ));
             return;
         }
         let mut mean_of_means = [[0.0f32; 2]; JOINT_COUNT];
