@@ -19,6 +19,36 @@
 //! | `render` | videos of the skeleton over the piano roll (feature `cli`) |
 //! | [`skeleton`], [`body`], [`smooth`] | the 2-D skeleton and image plane, the 3-D body, smoothing |
 //! | [`bench`] | the performance benchmark (`pianist bench`) |
+//!
+//! # Example: MIDI in, motion out
+//!
+//! What `pianist generate piece.mid -o piece.json` does, with the embedded default model:
+//!
+//! ```
+//! use pianist_core::generate::{generate, GenerateOptions};
+//! use pianist_core::input::piece::{load_piece, PieceOptions};
+//! use pianist_core::io::motion::{read_motion_json, write_motion};
+//! use pianist_core::network::file::PianistModel;
+//! use pianist_core::skeleton::CoordFrame;
+//! use pianist_core::synthesis::compose::{compose, to_midi_bytes};
+//!
+//! let dir = tempfile::tempdir()?;
+//! let midi = dir.path().join("piece.mid");
+//! std::fs::write(&midi, to_midi_bytes(&compose(1, 4.0)))?; // a 4-second piece
+//!
+//! let piece = load_piece(&midi, &PieceOptions::default())?;
+//! let model = PianistModel::load_spec("embedded")?;
+//! let normalized = generate(&model, &piece.frames, &GenerateOptions::default());
+//! let plane = model.image_plane();
+//! let pixels: Vec<_> = normalized.iter().map(|p| plane.to_pixels(p)).collect();
+//!
+//! let out = dir.path().join("piece.json");
+//! write_motion(&out, &piece.clip(&pixels, CoordFrame::Pixels, Some(plane)), None)?;
+//! let written = read_motion_json(&out)?;
+//! assert_eq!(written.frames.len(), piece.frames.len());
+//! assert!(written.frames.iter().all(|f| f.all_valid()));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod bench;
 pub mod body;
