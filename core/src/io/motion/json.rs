@@ -192,6 +192,7 @@ pub fn read_motion_json_with_source(
     Ok((clip, doc.source))
 }
 
+/// The two fields read before anything else.
 #[derive(Deserialize)]
 #[serde(expecting = "a skeleton-pianist-motion JSON object")]
 struct HeaderIn {

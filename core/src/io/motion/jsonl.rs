@@ -181,8 +181,6 @@ pub fn read_motion_jsonl(path: &Path) -> Result<MotionClip, MotionError> {
     })
 }
 
-/// The two fields read before anything else.
-
 #[cfg(test)]
 mod tests {
     use super::super::tests::sample_clip;
