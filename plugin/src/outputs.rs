@@ -164,15 +164,14 @@ impl Outputs {
         }
     }
 
-    /// Sends `/pianist/status` when OSC is connected; errors go to the messages.
-    pub fn send_status(
-        &mut self,
-        dropped: u64,
-        sent: u64,
-        latency_samples: u32,
-        inference_ms: f32,
-        shared: &Shared,
-    ) {
+    /// Sends `/pianist/status` with the counters of `shared` when OSC is connected; errors go
+    /// to the messages.
+    pub fn send_status(&mut self, shared: &Shared) {
+        let status = &shared.status;
+        let dropped = status.queue_dropped.load(Ordering::Relaxed);
+        let sent = status.osc_sent.load(Ordering::Relaxed);
+        let latency_samples = status.latency_samples.load(Ordering::Relaxed);
+        let inference_ms = status.inference_mean_us.load(Ordering::Relaxed) / 1000.0;
         if let Some(osc) = self.osc.as_mut() {
             if let Err(e) = osc.send_status(dropped, sent, latency_samples, inference_ms) {
                 shared.messages().osc_error = e.to_string();

@@ -453,11 +453,7 @@ impl Worker {
         let dropped = self.drops_base + self.receiver.dropped();
         self.drops_reported = dropped;
         status.queue_dropped.store(dropped, Ordering::Relaxed);
-        let latency = status.latency_samples.load(Ordering::Relaxed);
-        let sent = status.osc_sent.load(Ordering::Relaxed);
-        let inference_ms = status.inference_mean_us.load(Ordering::Relaxed) / 1000.0;
-        self.outputs
-            .send_status(dropped, sent, latency, inference_ms, &self.shared);
+        self.outputs.send_status(&self.shared);
         let _ = self.sample_rate_hz;
     }
 }
