@@ -253,7 +253,7 @@ mod tests {
         }
         // The fast path refuses per-window statistics; run_model is then burn's window path.
         model.net.batch_norm_per_window = true;
-        assert!(FastNet::from_model(&model).is_err());
+        assert!(crate::network::fast::FastNet::from_model(&model).is_err());
         let a = run_model(&model, &frames, 0..40, &options);
         let b = run_model_burn(&model, &frames, 0..40, &options);
         assert_eq!(a, b);

@@ -17,7 +17,6 @@
 //! The error is the paper's: mean absolute error per coordinate over the valid joints, in
 //! per-recording normalized coordinates, on the raw (unsmoothed) model output.
 
-use std::path::Path;
 use std::time::Instant;
 
 use super::EvalError;

@@ -2,13 +2,13 @@
 //! chart of the error per held-out piece.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use super::lopo::{Condition, LopoReport, Mae, TestResult, WRIST_JOINTS};
+use super::lopo::{Condition, LopoReport, Mae, TestResult};
 use super::EvalError;
 
 impl LopoReport {
-    fn results(&self) -> impl Iterator<Item = &TestResult> {
+    pub(super) fn results(&self) -> impl Iterator<Item = &TestResult> {
         self.folds.iter().flat_map(|f| &f.results)
     }
 

@@ -6,7 +6,7 @@ use super::*;
 pub(super) struct Progress(Option<indicatif::ProgressBar>);
 
 impl Progress {
-    fn new(wanted: bool, frames: usize) -> Self {
+    pub(super) fn new(wanted: bool, frames: usize) -> Self {
         use std::io::IsTerminal;
         let bar = (wanted && io::stderr().is_terminal()).then(|| {
             let bar = indicatif::ProgressBar::new(frames as u64);
@@ -20,13 +20,13 @@ impl Progress {
         Progress(bar)
     }
 
-    fn tick(&self) {
+    pub(super) fn tick(&self) {
         if let Some(bar) = &self.0 {
             bar.inc(1);
         }
     }
 
-    fn finish(&self) {
+    pub(super) fn finish(&self) {
         if let Some(bar) = &self.0 {
             bar.finish_and_clear();
         }

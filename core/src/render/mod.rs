@@ -66,9 +66,9 @@ pub enum RenderError {
     /// A motion file could not be read.
     #[error(transparent)]
     Motion(#[from] MotionError),
-    /// An output file could not be written.
+    /// An output file could not be written atomically.
     #[error(transparent)]
-    Write(#[from] AtomicWriteError),
+    AtomicWrite(#[from] AtomicWriteError),
     /// The background image could not be read or decoded.
     #[error("{path}: cannot read the background image: {reason}")]
     Background {

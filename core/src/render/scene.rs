@@ -14,19 +14,19 @@ pub(super) struct Panel {
 
 /// Everything a frame is drawn from; drawing a frame reads it only.
 pub struct Scene {
-    panels: Vec<Panel>,
-    panel_w: u32,
-    panel_h: u32,
-    strip_h: u32,
+    pub(super) panels: Vec<Panel>,
+    pub(super) panel_w: u32,
+    pub(super) panel_h: u32,
+    pub(super) strip_h: u32,
     /// The background scaled to the panel, opaque.
-    background: Option<Pixmap>,
-    notes: Vec<Note>,
-    hands: Vec<Hand>,
-    beats: Vec<Beat>,
+    pub(super) background: Option<Pixmap>,
+    pub(super) notes: Vec<Note>,
+    pub(super) hands: Vec<Hand>,
+    pub(super) beats: Vec<Beat>,
     /// Pitches shown, lowest and highest (inclusive).
-    pitch_range: (u8, u8),
-    roll_window_s: f64,
-    font: Option<FontRef<'static>>,
+    pub(super) pitch_range: (u8, u8),
+    pub(super) roll_window_s: f64,
+    pub(super) font: Option<FontRef<'static>>,
 }
 
 impl Scene {

@@ -5,7 +5,7 @@ use std::io::{self, Write};
 use super::MotionClip;
 use crate::skeleton::JOINT_NAMES;
 
-fn write_csv(writer: &mut dyn Write, clip: &MotionClip) -> io::Result<()> {
+pub(super) fn write_csv(writer: &mut dyn Write, clip: &MotionClip) -> io::Result<()> {
     let mut header = String::from("index,time_s,beat");
     for name in JOINT_NAMES {
         header.push_str(&format!(",{name}_x,{name}_y"));
@@ -40,7 +40,8 @@ fn write_csv(writer: &mut dyn Write, clip: &MotionClip) -> io::Result<()> {
 mod tests {
     use super::super::tests::sample_clip;
     use super::super::write_motion;
-    use super::*;
+    use crate::skeleton::joint;
+    use std::fs;
 
     #[test]
     fn csv_has_header_and_one_row_per_frame() {

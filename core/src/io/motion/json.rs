@@ -263,7 +263,7 @@ pub(super) struct FrameIn {
 
 impl FrameIn {
     /// The frame, checked.
-    fn into_frame(self) -> Result<MotionFrame, String> {
+    pub(super) fn into_frame(self) -> Result<MotionFrame, String> {
         let time_s = self
             .time_s
             .ok_or("\"time_s\" is missing or null; it must be a finite number")?;
@@ -433,7 +433,7 @@ impl serde_json::ser::Formatter for MotionFormatter {
 #[cfg(test)]
 mod tests {
     use super::super::tests::{message, sample_clip, write_text};
-    use super::super::{write_motion, write_motion_json};
+    use super::super::{read_motion_jsonl, write_motion, write_motion_json};
     use super::*;
 
     #[test]

@@ -183,9 +183,10 @@ pub fn read_motion_jsonl(path: &Path) -> Result<MotionClip, MotionError> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::sample_clip;
-    use super::super::{write_motion, MotionFormat};
+    use super::super::tests::{message, sample_clip, write_text};
+    use super::super::write_motion;
     use super::*;
+    use crate::skeleton::Pose;
 
     #[test]
     fn jsonl_has_one_parseable_line_per_frame() {

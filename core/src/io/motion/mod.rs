@@ -72,6 +72,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::io::atomic::{write_atomically, AtomicWriteError};
+use serde_json::Value;
+
+use crate::input::time::FPS;
 use crate::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES};
 
 mod csv;
@@ -297,7 +300,9 @@ pub fn write_motion(
         Some(f) => f,
         None => MotionFormat::from_path(path)?,
     };
-    write_atomically(path, |w| write_motion_to(w, clip, format, None))
+    Ok(write_atomically(path, |w| {
+        write_motion_to(w, clip, format, None)
+    })?)
 }
 
 /// Writes a clip as a motion JSON file, atomically, with optional provenance.
@@ -306,9 +311,9 @@ pub fn write_motion_json(
     clip: &MotionClip,
     source: Option<&MotionSource>,
 ) -> Result<(), MotionError> {
-    write_atomically(path, |w| {
+    Ok(write_atomically(path, |w| {
         write_motion_to(w, clip, MotionFormat::Json, source)
-    })
+    })?)
 }
 
 /// Writes a clip to any writer (`source` goes only into the JSON format).
@@ -396,6 +401,8 @@ fn image_plane_problem(plane: &ImagePlane) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::input::time::frame_time_s;
+    use crate::skeleton::joint;
     use std::fs;
 
     /// A clip with awkward numbers: times i/30 (many need 17 digits), beats, invalid joints.

@@ -238,7 +238,9 @@ fn quote_non_finite_tokens(bytes: &[u8]) -> Cow<'_, [u8]> {
 #[cfg(test)]
 mod tests {
     use super::super::tests::{message, write_text};
+    use super::super::DEFAULT_MIN_CONFIDENCE;
     use super::*;
+    use crate::skeleton::joint;
 
     /// An OpenPose keypoint file with one person: joint j at (100 + j, 200 + j).
     fn openpose_json(keypoints: usize, confidence: &[f32]) -> String {

@@ -1,16 +1,14 @@
 //! The weights of a trained [`PianistNet`] as plain f32 buffers, BatchNorm folded into the
 //! convolutions, laid out for the column kernels and matrix products of the fast path.
 
-use burn::nn::activation::Activation;
-use burn::nn::conv::Conv2d;
 use burn::nn::pool::MaxPool2d;
-use burn::nn::{BatchNorm, Linear, Lstm, PaddingConfig2d};
+use burn::nn::{BatchNorm, Lstm, PaddingConfig2d};
 use burn::prelude::*;
 
 use super::FastError;
 use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 use crate::network::file::PianistModel;
-use crate::network::model::{to_vec, ModelConfig, PianistNet};
+use crate::network::model::{ModelConfig, PianistNet};
 use crate::network::weights::{conv, linear, standard_lstm_forget_gate, values};
 use crate::skeleton::POSE_VALUES;
 
