@@ -59,18 +59,18 @@ pub mod joint3 {
 /// Parent of each joint of the 3-D body (`None` for the root), in joint order: every parent
 /// comes before its children, so a pass in index order visits parents first.
 pub const PARENT3: [Option<usize>; JOINT3_COUNT] = [
-    None,                           // pelvis
-    Some(joint3::PELVIS),           // spine
-    Some(joint3::SPINE),            // neck
-    Some(joint3::NECK),             // nose
-    Some(joint3::NECK),             // right_shoulder
-    Some(joint3::RIGHT_SHOULDER),   // right_elbow
-    Some(joint3::RIGHT_ELBOW),      // right_wrist
-    Some(joint3::RIGHT_WRIST),      // right_hand
-    Some(joint3::NECK),             // left_shoulder
-    Some(joint3::LEFT_SHOULDER),    // left_elbow
-    Some(joint3::LEFT_ELBOW),       // left_wrist
-    Some(joint3::LEFT_WRIST),       // left_hand
+    None,                         // pelvis
+    Some(joint3::PELVIS),         // spine
+    Some(joint3::SPINE),          // neck
+    Some(joint3::NECK),           // nose
+    Some(joint3::NECK),           // right_shoulder
+    Some(joint3::RIGHT_SHOULDER), // right_elbow
+    Some(joint3::RIGHT_ELBOW),    // right_wrist
+    Some(joint3::RIGHT_WRIST),    // right_hand
+    Some(joint3::NECK),           // left_shoulder
+    Some(joint3::LEFT_SHOULDER),  // left_elbow
+    Some(joint3::LEFT_ELBOW),     // left_wrist
+    Some(joint3::LEFT_WRIST),     // left_hand
 ];
 
 /// The 3-D joint of each 2-D skeleton joint (OpenPose order), for projection and comparison.
