@@ -5,6 +5,9 @@
 //! Xvfb is not installed (a failure under CI), on non-Linux systems, or with
 //! `PIANIST_GUI_TEST=0`; it needs no project data.
 
+// It drives Xlib directly and sets DISPLAY for its own process: each block says why it is sound.
+#![allow(unsafe_code)]
+
 mod host_support;
 
 #[cfg(target_os = "linux")]

@@ -7,6 +7,7 @@ mod host_support;
 use host_support::*;
 
 #[test]
+#[allow(unsafe_code)] // sets the stall hook's environment variable, see the SAFETY note
 fn stalled_worker_makes_process_drop_and_count() {
     if std::env::var_os(PLUGIN_PATH_ENV).is_some() {
         // Another build (e.g. the release bundle) has no `test-hooks` feature, so no stall file.

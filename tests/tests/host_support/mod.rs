@@ -224,6 +224,7 @@ impl Plugin {
     /// Loads and instantiates the plugin.
     pub fn load() -> Plugin {
         // SAFETY: the file is this workspace's own plugin, built just now.
+        #[allow(unsafe_code)]
         let entry =
             unsafe { PluginEntry::load(plugin_path()) }.expect("cannot load the plugin library");
         let host = HostInfo::new(
