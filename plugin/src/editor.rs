@@ -214,6 +214,7 @@ impl PianistEditor {
         let messages = self.shared.messages().clone();
         let mode = Mode::from_index(s.active_mode.load(Ordering::Relaxed));
         let latency = s.latency_samples.load(Ordering::Relaxed);
+        let wanted_latency = s.wanted_latency_samples.load(Ordering::Relaxed);
         let running = s.worker_running.load(Ordering::Relaxed);
         egui::Grid::new("status").num_columns(2).show(ui, |ui| {
             let row = |ui: &mut egui::Ui, name: &str, value: String| {
@@ -231,7 +232,15 @@ impl PianistEditor {
                 },
             );
             row(ui, "Mode", mode.label().into());
-            row(ui, "Latency", format!("{latency} samples"));
+            row(
+                ui,
+                "Latency",
+                if running && wanted_latency != latency {
+                    format!("{latency} samples ({wanted_latency} once the host restarts the plugin)")
+                } else {
+                    format!("{latency} samples")
+                },
+            );
             row(
                 ui,
                 "Inference",

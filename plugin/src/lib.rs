@@ -9,6 +9,7 @@
 //! - [`clock`]: frame records from events and transport (audio thread, no framework types);
 //! - [`bridge`]: the lock-free queue from the audio thread to the worker;
 //! - [`worker`]: the engine, outputs and recording (worker thread);
+//! - [`latency`]: the latency the host is told, restart requests, the skeleton's hold;
 //! - [`params`], [`editor`], [`osc`], [`recording`], [`score`], [`delay`].
 
 use std::num::NonZeroU32;
@@ -21,6 +22,7 @@ pub mod bridge;
 pub mod clock;
 pub mod delay;
 pub mod editor;
+pub mod latency;
 pub mod osc;
 pub mod outputs;
 pub mod params;
@@ -33,7 +35,8 @@ pub mod worker;
 use bridge::{frame_channel, FrameSender, FRAME_QUEUE_CAPACITY};
 use clock::{FrameClock, TransportSnapshot};
 use delay::PassThroughDelay;
-use params::{Mode, PianistParams};
+use latency::LatencyTracker;
+use params::PianistParams;
 use shared::Shared;
 use worker::WorkerHandle;
 
@@ -44,10 +47,11 @@ struct AudioState {
     clock: FrameClock,
     /// Our end of the queue to the worker.
     sender: FrameSender,
-    /// Pass-through delay of live mode with delay compensation.
+    /// Pass-through delay of live mode with delay compensation: as long as the latency
+    /// reported at activation, whatever the parameters do until the host restarts the plugin.
     delay: PassThroughDelay,
-    /// Latency currently reported to the host, in samples.
-    reported_latency_samples: u32,
+    /// The reported latency and the restart asked for when the parameters want another.
+    latency: LatencyTracker,
 }
 
 /// The plugin.
@@ -71,29 +75,6 @@ impl Default for SkeletonPianist {
             worker: None,
         }
     }
-}
-
-/// Latency to report for the current parameters, in samples: the engine's own latency once the
-/// worker has built it for this mode, the mode's usual latency before.
-fn wanted_latency_samples(params: &PianistParams, shared: &Shared, sample_rate_hz: i64) -> u32 {
-    if !params.delay_compensation.value() {
-        return 0;
-    }
-    let (mode, smoothing) = (params.mode.value(), params.smoothing.value());
-    let built = shared
-        .status
-        .engine_latency
-        .load(std::sync::atomic::Ordering::Relaxed);
-    let frames = shared::unpack_engine_latency(built, mode.index(), smoothing)
-        .unwrap_or_else(|| pose_source::latency_frames(mode, smoothing))
-        .min(pose_source::latency_frames(Mode::Live, true));
-    (frames as i64 * sample_rate_hz).div_euclid(30) as u32
-}
-
-/// Largest latency any setting can ask for, in samples (sizes the delay line).
-fn max_latency_samples(sample_rate_hz: i64) -> usize {
-    let frames = pose_source::latency_frames(Mode::Live, true);
-    ((frames as i64 * sample_rate_hz).div_euclid(30) + 1) as usize
 }
 
 /// Strike velocity 1..=127 of a normalized note-on velocity.
@@ -170,19 +151,25 @@ impl Plugin for SkeletonPianist {
         let clock = FrameClock::new(buffer_config.sample_rate);
         let rate = clock.sample_rate_hz();
         let (sender, receiver) = frame_channel(FRAME_QUEUE_CAPACITY);
-        let mut delay = PassThroughDelay::new(max_latency_samples(rate));
-        let latency = wanted_latency_samples(&self.params, &self.shared, rate);
+        let mut delay = PassThroughDelay::new(latency::max_latency_samples(rate));
+        // The one place the latency changes: hosts read it after (re)activation.
+        let latency_frames = latency::wanted_latency_frames(&self.params, &self.shared);
+        let latency = latency::frames_to_samples(latency_frames, rate);
         delay.set_delay(latency as usize, &mut |_| {});
         context.set_latency_samples(latency);
-        self.shared
-            .status
+        let status = &self.shared.status;
+        status
             .latency_samples
+            .store(latency, std::sync::atomic::Ordering::Relaxed);
+        status
+            .wanted_latency_samples
             .store(latency, std::sync::atomic::Ordering::Relaxed);
         match WorkerHandle::spawn(
             receiver,
             self.params.clone(),
             self.shared.clone(),
             buffer_config.sample_rate,
+            latency_frames,
         ) {
             Ok(worker) => self.worker = Some(worker),
             Err(e) => {
@@ -194,7 +181,7 @@ impl Plugin for SkeletonPianist {
             clock,
             sender,
             delay,
-            reported_latency_samples: latency,
+            latency: LatencyTracker::new(latency),
         });
         true
     }
@@ -220,20 +207,20 @@ impl Plugin for SkeletonPianist {
             clock,
             sender,
             delay,
-            reported_latency_samples,
+            latency,
         } = audio;
 
-        let wanted = wanted_latency_samples(&self.params, &self.shared, clock.sample_rate_hz());
-        if wanted != *reported_latency_samples {
-            delay.set_delay(wanted as usize, &mut |event| {
-                let _ = context.try_send_event(event);
-            });
-            context.set_latency_samples(wanted);
-            *reported_latency_samples = wanted;
-            self.shared
-                .status
-                .latency_samples
-                .store(wanted, std::sync::atomic::Ordering::Relaxed);
+        // NOTE: an active plugin must not change its latency (CLAP allows
+        //       `clap_host_latency.changed` only inside `activate`, VST3 reads the latency after
+        //       `setActive(true)`): ask for a restart and keep the reported latency until then.
+        let wanted =
+            latency::wanted_latency_samples(&self.params, &self.shared, clock.sample_rate_hz());
+        self.shared
+            .status
+            .wanted_latency_samples
+            .store(wanted, std::sync::atomic::Ordering::Relaxed);
+        if latency.should_request_restart(wanted) {
+            context.request_restart();
         }
 
         clock.begin_block(&snapshot(context.transport()));
@@ -316,19 +303,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn latency_follows_mode_smoothing_and_compensation() {
-        let params = PianistParams::default();
-        let shared = Shared::new();
-        // Live with smoothing by default: 31 frames at 48 kHz.
-        assert_eq!(wanted_latency_samples(&params, &shared, 48_000), 31 * 1600);
-        // An engine that fell back to zero latency for this mode wins.
-        let packed = shared::pack_engine_latency(Mode::Live.index(), true, 0);
-        shared
-            .status
-            .engine_latency
-            .store(packed, std::sync::atomic::Ordering::Relaxed);
-        assert_eq!(wanted_latency_samples(&params, &shared, 48_000), 0);
-        assert!(max_latency_samples(48_000) > 31 * 1600);
+    fn velocity_maps_to_midi_range() {
         assert_eq!(velocity_u7(100.0 / 127.0), 100);
         assert_eq!(velocity_u7(0.0), 1);
         assert_eq!(velocity_u7(f32::NAN), 64);

@@ -1,6 +1,6 @@
 //! State shared by the worker, the editor and the audio thread: status counters, the newest
 //! skeleton for drawing, the arrangement recording and messages. The audio thread touches only
-//! atomics of [`Status`] (it reads `engine_latency` and stores `latency_samples` in
+//! atomics of [`Status`] (it reads `engine_latency` and stores `wanted_latency_samples` in
 //! `process()`), never a lock.
 //!
 //! It lives as long as the plugin instance, so a restart of the worker (hosts deactivate and
@@ -71,8 +71,11 @@ pub struct Status {
     pub worker_running: AtomicBool,
     /// Mode the worker runs in (`Mode::index`).
     pub active_mode: AtomicUsize,
-    /// Latency reported to the host, in samples.
+    /// Latency reported to the host at the last activation, in samples.
     pub latency_samples: AtomicU32,
+    /// Latency the parameters ask for, in samples (audio thread, every block): when it differs
+    /// from `latency_samples` the plugin waits for the host to restart it.
+    pub wanted_latency_samples: AtomicU32,
     /// The latency of the engine the worker actually built, packed by [`pack_engine_latency`]
     /// (0 = none built yet): a model that fails to load falls back to a zero-latency engine,
     /// and the audio thread then reports that instead of the mode's usual latency.

@@ -16,6 +16,7 @@ use pianist_core::skeleton::{ImagePlane, Pose, JOINT_COUNT};
 
 use crate::bridge::FrameReceiver;
 use crate::clock::FrameRecord;
+use crate::latency::PoseHold;
 use crate::outputs::Outputs;
 use crate::params::{read_setting, Mode, PianistParams};
 use crate::pose_source::EngineChoice;
@@ -51,12 +52,14 @@ pub struct WorkerHandle {
 }
 
 impl WorkerHandle {
-    /// Starts the worker on `receiver`.
+    /// Starts the worker on `receiver`; its skeleton keeps at least `reported_latency_frames`
+    /// behind the played stream, the latency the host was told at this activation.
     pub fn spawn(
         receiver: FrameReceiver,
         params: Arc<PianistParams>,
         shared: Arc<Shared>,
         sample_rate_hz: f32,
+        reported_latency_frames: usize,
     ) -> std::io::Result<WorkerHandle> {
         let stop = Arc::new(AtomicBool::new(false));
         let thread_stop = stop.clone();
@@ -64,7 +67,13 @@ impl WorkerHandle {
             .name("skeleton-pianist-worker".into())
             .spawn(move || {
                 shared.status.worker_running.store(true, Ordering::Relaxed);
-                let mut worker = Worker::new(receiver, params, shared.clone(), sample_rate_hz);
+                let mut worker = Worker::new(
+                    receiver,
+                    params,
+                    shared.clone(),
+                    sample_rate_hz,
+                    reported_latency_frames,
+                );
                 worker.run(&thread_stop);
                 worker.finish();
                 shared.status.worker_running.store(false, Ordering::Relaxed);
@@ -116,6 +125,9 @@ struct Worker {
     engine_choice: Option<EngineChoice>,
     /// Mode of the last frame.
     mode: Mode,
+    /// Poses (with their canvas) held until they are as late as the reported latency, for an
+    /// engine faster than that until the host restarts the plugin.
+    hold: PoseHold<(Pose, ImagePlane)>,
     /// Score for anticipation.
     score: Option<Arc<Score>>,
     /// Future frames buffer for anticipation (reused).
@@ -147,6 +159,7 @@ impl Worker {
         params: Arc<PianistParams>,
         shared: Arc<Shared>,
         sample_rate_hz: f32,
+        reported_latency_frames: usize,
     ) -> Self {
         let drops_base = shared.status.queue_dropped.load(Ordering::Relaxed);
         Worker {
@@ -157,6 +170,7 @@ impl Worker {
             engine: None,
             engine_choice: None,
             mode: Mode::Live,
+            hold: PoseHold::new(reported_latency_frames),
             score: None,
             future: [FrameInput::default(); FUTURE_FRAMES],
             history: vec![empty_record(); HISTORY].into_boxed_slice(),
@@ -214,6 +228,11 @@ impl Worker {
         let started = Instant::now();
         if !stalled() {
             self.handle_queued(|_| started.elapsed() < DRAIN_ON_STOP);
+        }
+        if let Some(newest) = self.history_count.checked_sub(1) {
+            while let Some((behind, (pose, plane))) = self.hold.pop_any(newest) {
+                self.publish(behind, pose, plane);
+            }
         }
         self.outputs.flush();
         self.send_status();
@@ -343,9 +362,15 @@ impl Worker {
             status.inference_max_us.store(elapsed_us, Ordering::Relaxed);
         }
 
+        let newest = self.history_count - 1;
         if let Some(out) = out {
             let plane = engine.image_plane();
-            self.publish(out.frames_behind, out.pixels, plane);
+            if let Some(position) = newest.checked_sub(out.frames_behind as u64) {
+                self.hold.push(position, (out.pixels, plane));
+            }
+        }
+        while let Some((behind, (pose, plane))) = self.hold.pop_due(newest) {
+            self.publish(behind, pose, plane);
         }
         self.frames_since_status += 1;
         let dropped = self.drops_base + self.receiver.dropped();

@@ -35,13 +35,15 @@ fn expected_out(events: &[(u64, In)], delay: u64, total: u64) -> Vec<(u64, Out)>
     events
         .iter()
         .filter(|(t, _)| t + delay < total)
-        .map(|&(t, e)| {
+        .filter_map(|&(t, e)| {
             let out = match e {
                 In::NoteOn(k, v) => Out::NoteOn(k, 0, v),
                 In::NoteOff(k) => Out::NoteOff(k, 0),
                 In::Midi(b) => Out::Midi(b),
+                // Parameter changes are the host's to the plugin; they do not pass through.
+                In::Param(..) => return None,
             };
-            (t + delay, out)
+            Some((t + delay, out))
         })
         .collect()
 }

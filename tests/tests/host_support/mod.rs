@@ -12,18 +12,19 @@ use std::ffi::CString;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use clack_extensions::gui::{GuiSize, HostGui, HostGuiImpl, PluginGui};
 use clack_extensions::latency::{HostLatency, HostLatencyImpl, PluginLatency};
 use clack_extensions::params::{
-    HostParams, HostParamsImplMainThread, HostParamsImplShared, ParamClearFlags, ParamRescanFlags,
+    HostParams, HostParamsImplMainThread, HostParamsImplShared, ParamClearFlags, ParamInfoBuffer,
+    ParamRescanFlags, PluginParams,
 };
 use clack_extensions::state::{HostState, HostStateImpl, PluginState};
 use clack_host::events::event_types::{
-    MidiEvent, NoteOffEvent, NoteOnEvent, TransportEvent, TransportFlags,
+    MidiEvent, NoteOffEvent, NoteOnEvent, ParamValueEvent, TransportEvent, TransportFlags,
 };
 use clack_host::events::{EventFlags, EventHeader, Match};
 use clack_host::prelude::*;
@@ -135,7 +136,14 @@ fn remove_stale_copies(dir: &Path) {
 pub struct HostShared {
     callback_requested: AtomicBool,
     restart_requested: AtomicBool,
+    /// True while the host is inside `clap_plugin::activate`.
+    activating: AtomicBool,
+    /// `clap_host_latency.changed` calls inside `activate`, the only place CLAP allows them.
+    latency_changed_in_activate: AtomicUsize,
+    /// `clap_host_latency.changed` calls anywhere else (a conformance error).
+    latency_changed_elsewhere: AtomicUsize,
     latency: OnceLock<Option<PluginLatency>>,
+    params: OnceLock<Option<PluginParams>>,
     state: OnceLock<Option<PluginState>>,
     gui: OnceLock<Option<PluginGui>>,
 }
@@ -143,6 +151,7 @@ pub struct HostShared {
 impl<'a> SharedHandler<'a> for HostShared {
     fn initializing(&self, instance: InitializingPluginHandle<'a>) {
         let _ = self.latency.set(instance.get_extension());
+        let _ = self.params.set(instance.get_extension());
         let _ = self.state.set(instance.get_extension());
         let _ = self.gui.set(instance.get_extension());
     }
@@ -175,15 +184,19 @@ impl HostGuiImpl for HostShared {
 
 /// Main-thread host state.
 pub struct HostMain<'a> {
-    _shared: &'a HostShared,
-    latency_changed: AtomicBool,
+    shared: &'a HostShared,
 }
 
 impl<'a> MainThreadHandler<'a> for HostMain<'a> {}
 
 impl HostLatencyImpl for HostMain<'_> {
     fn changed(&self) {
-        self.latency_changed.store(true, Ordering::SeqCst);
+        let counter = if self.shared.activating.load(Ordering::SeqCst) {
+            &self.shared.latency_changed_in_activate
+        } else {
+            &self.shared.latency_changed_elsewhere
+        };
+        counter.fetch_add(1, Ordering::SeqCst);
     }
 }
 
@@ -236,10 +249,7 @@ impl Plugin {
         let id = CString::new(PLUGIN_ID).unwrap();
         let instance = PluginInstance::<TestHost>::new(
             |_| HostShared::default(),
-            |shared| HostMain {
-                _shared: shared,
-                latency_changed: AtomicBool::new(false),
-            },
+            |shared| HostMain { shared },
             &entry,
             &id,
             &host,
@@ -327,19 +337,53 @@ impl Plugin {
         ext.get(&self.instance.plugin_handle())
     }
 
+    /// True if the plugin asked for a restart since the last call (clears the request).
+    pub fn take_restart_request(&mut self) -> bool {
+        self.instance
+            .access_shared_handler(|h| h.restart_requested.swap(false, Ordering::SeqCst))
+    }
+
+    /// `clap_host_latency.changed` calls so far: (inside `activate`, anywhere else).
+    pub fn latency_changed_calls(&self) -> (usize, usize) {
+        self.instance.access_shared_handler(|h| {
+            (
+                h.latency_changed_in_activate.load(Ordering::SeqCst),
+                h.latency_changed_elsewhere.load(Ordering::SeqCst),
+            )
+        })
+    }
+
+    /// The CLAP id of the parameter shown as `name`.
+    pub fn param_id(&mut self, name: &str) -> ClapId {
+        let ext = self
+            .instance
+            .access_shared_handler(|h| *h.params.get().expect("initialized"))
+            .expect("the plugin has the params extension");
+        let handle = self.instance.plugin_handle();
+        let mut buffer = ParamInfoBuffer::new();
+        (0..ext.count(&handle))
+            .find_map(|index| {
+                let info = ext.get_info(&handle, index, &mut buffer)?;
+                (info.name == name.as_bytes()).then_some(info.id)
+            })
+            .unwrap_or_else(|| panic!("no parameter named {name:?}"))
+    }
+
     /// Activates at a sample rate and block size, starts processing on an audio thread.
     pub fn activate(&mut self, sample_rate: f64, max_block: u32) -> Processor {
-        let stopped = self
-            .instance
-            .activate(
-                |_, _| (),
-                PluginAudioConfiguration {
-                    sample_rate,
-                    min_frames_count: 1,
-                    max_frames_count: max_block,
-                },
-            )
-            .expect("activate");
+        self.instance
+            .access_shared_handler(|h| h.activating.store(true, Ordering::SeqCst));
+        let stopped = self.instance.activate(
+            |_, _| (),
+            PluginAudioConfiguration {
+                sample_rate,
+                min_frames_count: 1,
+                max_frames_count: max_block,
+            },
+        );
+        self.instance
+            .access_shared_handler(|h| h.activating.store(false, Ordering::SeqCst));
+        let stopped = stopped.expect("activate");
         Processor {
             processor: Some(stopped),
             sample_rate,
@@ -351,6 +395,27 @@ impl Plugin {
         let stopped = processor.processor.take().expect("activated");
         self.instance.deactivate(stopped);
         self.pump();
+    }
+
+    /// Activates as a host that honours restart requests does: while the plugin asks for a
+    /// restart during activation (or the main-thread callbacks it requests), deactivates and
+    /// activates again. Returns the processor and the number of restarts (at most 5, else the
+    /// plugin is stuck in a loop and this panics).
+    pub fn activate_honouring_restarts(
+        &mut self,
+        sample_rate: f64,
+        max_block: u32,
+    ) -> (Processor, usize) {
+        let mut processor = self.activate(sample_rate, max_block);
+        for restarts in 0..=5 {
+            self.pump();
+            if !self.take_restart_request() {
+                return (processor, restarts);
+            }
+            self.deactivate(processor);
+            processor = self.activate(sample_rate, max_block);
+        }
+        panic!("the plugin keeps asking for a restart after every activation");
     }
 }
 
@@ -373,6 +438,8 @@ pub enum In {
     NoteOff(u8),
     /// Raw 3-byte MIDI (CC, pitch bend...).
     Midi([u8; 3]),
+    /// A parameter change: CLAP parameter id, plain value (bool 0/1, enum index).
+    Param(ClapId, f64),
 }
 
 /// An output event, normalized for comparison.
@@ -552,6 +619,12 @@ fn process_blocks(
                     0.0,
                 )),
                 In::Midi(bytes) => in_events.push(&MidiEvent::new(t, 0, bytes)),
+                In::Param(id, value) => in_events.push(&ParamValueEvent::new(
+                    t,
+                    id,
+                    Pckn::match_all(),
+                    value,
+                )),
             }
             next_event += 1;
         }
