@@ -236,7 +236,9 @@ impl PianistEditor {
                 ui,
                 "Latency",
                 if running && wanted_latency != latency {
-                    format!("{latency} samples ({wanted_latency} once the host restarts the plugin)")
+                    format!(
+                        "{latency} samples ({wanted_latency} once the host restarts the plugin)"
+                    )
                 } else {
                     format!("{latency} samples")
                 },

@@ -131,7 +131,9 @@ impl<T> PoseHold<T> {
         if behind < self.hold_frames {
             return None;
         }
-        self.queue.pop_front().map(|(_, pose)| (behind as usize, pose))
+        self.queue
+            .pop_front()
+            .map(|(_, pose)| (behind as usize, pose))
     }
 
     /// The oldest held pose whether due or not (the worker stops: the last frames of a take
@@ -180,10 +182,17 @@ mod tests {
         assert!(!tracker.should_request_restart(49_600), "nothing changed");
         assert!(tracker.should_request_restart(0), "live mode left");
         assert!(!tracker.should_request_restart(0), "asked already");
-        assert!(!tracker.should_request_restart(49_600), "back to what was reported");
+        assert!(
+            !tracker.should_request_restart(49_600),
+            "back to what was reported"
+        );
         assert!(tracker.should_request_restart(46_400), "smoothing off");
         assert!(tracker.should_request_restart(0), "another value");
-        assert_eq!(tracker.reported_samples(), 49_600, "reported until reactivation");
+        assert_eq!(
+            tracker.reported_samples(),
+            49_600,
+            "reported until reactivation"
+        );
     }
 
     #[test]
@@ -199,13 +208,7 @@ mod tests {
         }
         assert_eq!(
             out,
-            [
-                (3, 3, 0),
-                (4, 3, 10),
-                (5, 3, 20),
-                (6, 3, 30),
-                (7, 3, 40)
-            ]
+            [(3, 3, 0), (4, 3, 10), (5, 3, 20), (6, 3, 30), (7, 3, 40)]
         );
         assert_eq!(hold.len(), 3);
         // An engine already later than the hold: out at once, as far behind as it is.

@@ -151,7 +151,10 @@ fn the_summary_line_is_parsed() {
     let out = "tests\n44 tests run, \x1b[32;1m34\x1b[0m passed, \x1b[31;1m3\x1b[0m failed, \
                \x1b[33;1m0\x1b[0m warnings, \x1b[1m7\x1b[0m skipped\n";
     let (line, summary) = parse_summary(out).expect("a summary");
-    assert_eq!(line, "44 tests run, 34 passed, 3 failed, 0 warnings, 7 skipped");
+    assert_eq!(
+        line,
+        "44 tests run, 34 passed, 3 failed, 0 warnings, 7 skipped"
+    );
     assert_eq!(
         summary,
         Summary {

@@ -70,7 +70,11 @@ fn turning_delay_compensation_off_while_active_waits_for_the_restart() {
     );
 
     let (mut processor, _) = plugin.activate_honouring_restarts(sample_rate, 512);
-    assert_eq!(plugin.latency_samples(), 0, "the new latency after reactivation");
+    assert_eq!(
+        plugin.latency_samples(),
+        0,
+        "the new latency after reactivation"
+    );
     let (in_activate, elsewhere) = plugin.latency_changed_calls();
     assert!(
         in_activate > told_in_activate,
@@ -100,7 +104,10 @@ fn a_faster_mode_keeps_the_skeleton_at_the_reported_latency_until_the_restart() 
     let result = processor.run(total, 512, playing(), &[(0, In::Param(mode, PROCEDURAL))]);
     assert_audio_delayed(&result, LIVE_LATENCY_48K, "procedural before the restart");
     plugin.pump();
-    assert!(plugin.take_restart_request(), "live -> procedural asks for a restart");
+    assert!(
+        plugin.take_restart_request(),
+        "live -> procedural asks for a restart"
+    );
     let produced = frames_in(total, sample_rate);
     osc.wait_for(|f| f.len() + 31 >= produced);
     let while_active = osc.wait_quiet().len();
@@ -113,7 +120,10 @@ fn a_faster_mode_keeps_the_skeleton_at_the_reported_latency_until_the_restart() 
         31,
         "poses held while active ({while_active} of {all} came out)"
     );
-    assert!(all.abs_diff(produced) <= 1, "{all} poses for {produced} frames");
+    assert!(
+        all.abs_diff(produced) <= 1,
+        "{all} poses for {produced} frames"
+    );
 
     // After the restart the skeleton follows at once.
     let (mut processor, _) = plugin.activate_honouring_restarts(sample_rate, 512);

@@ -619,12 +619,9 @@ fn process_blocks(
                     0.0,
                 )),
                 In::Midi(bytes) => in_events.push(&MidiEvent::new(t, 0, bytes)),
-                In::Param(id, value) => in_events.push(&ParamValueEvent::new(
-                    t,
-                    id,
-                    Pckn::match_all(),
-                    value,
-                )),
+                In::Param(id, value) => {
+                    in_events.push(&ParamValueEvent::new(t, id, Pckn::match_all(), value))
+                }
             }
             next_event += 1;
         }
