@@ -14,8 +14,8 @@
 use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
 
-use crate::pose_source;
 use crate::params::{Mode, PianistParams};
+use crate::pose_source;
 use crate::shared::{self, Shared};
 
 /// Video frames per second of the frame clock.
