@@ -106,6 +106,35 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     assert_eq!(read_motion_jsonl(&jsonl).unwrap().frames.len(), frames);
 }
 
+/// `--compat-2019` on format-1 and multi-track files writes the authors' frame count (one row
+/// per frame of pretty_midi's `instruments[0]`, `tests/reference/multitrack/*.roll.json`), not
+/// one that runs to the end of another track: the two-track file wrote 4407 rows for
+/// the authors' 4392.
+#[test]
+fn compat_2019_writes_the_authors_frame_count_on_multitrack_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference/multitrack");
+    for name in ["two_tracks", "two_tracks_unreleased", "many_tracks"] {
+        let json = reference.join(format!("{name}.roll.json"));
+        let expected: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let midi = reference.join(format!("{name}.mid"));
+        let out_file = dir.path().join(format!("{name}.json"));
+        let out = pianist(&["generate", s(&midi), "--compat-2019", "--out", s(&out_file)]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let clip = read_motion_json(&out_file).unwrap();
+        assert_eq!(
+            clip.frames.len() as u64,
+            expected["frames"].as_u64().unwrap(),
+            "{name}: rows"
+        );
+    }
+}
+
 #[test]
 fn demo_writes_the_example_and_its_motion() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,22 +6,44 @@ use std::path::{Path, PathBuf};
 use pianist_core::generate::{
     generate, smooth_zero_padded, GenerateOptions, COMPAT_2019_SMOOTH_HALF_WIDTH,
 };
+use pianist_core::input::frames::Framing;
 use pianist_core::input::midi::TrackSelection;
 use pianist_core::input::piece::{load_piece, PieceOptions};
 use pianist_core::input::window::MetricMode;
 use pianist_core::network::file::PianistModel;
 use pianist_core::skeleton::Pose;
 
+/// `path` when it exists; else `None` through [`pianist_tests::skip_unless_ci`] (a panic
+/// under CI=true).
+fn required(path: PathBuf, what: &str) -> Option<PathBuf> {
+    if path.exists() {
+        return Some(path);
+    }
+    pianist_tests::skip_unless_ci(format!("{}: {what} missing", path.display()));
+    None
+}
+
 fn data_dir() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/skeleton-pianist-2019");
-    if dir.join("model.npz").exists() {
-        return Some(dir);
-    }
-    pianist_tests::skip_unless_ci(format!(
-        "{}: the authors' model and reference outputs are missing",
-        dir.display()
-    ));
-    None
+    required(
+        dir.join("model.npz"),
+        "the authors' model and reference outputs are",
+    )?;
+    Some(dir)
+}
+
+/// The Python of the Chainer 3 venv (`tests/reference/chainer3_forward.py`'s docstring):
+/// `$PIANIST_CHAINER3_PYTHON`, else `../venvs/chainer3/bin/python` beside the checkout.
+fn chainer3_python() -> Option<PathBuf> {
+    let path = std::env::var_os("PIANIST_CHAINER3_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../venvs/chainer3/bin/python")
+        });
+    required(
+        path,
+        "the Chainer 3 + pretty_midi 0.2.8 venv (set PIANIST_CHAINER3_PYTHON) is",
+    )
 }
 
 fn npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
@@ -66,14 +88,37 @@ fn max_diff(ours: &[Pose], reference: &[f64], skip: impl Fn(usize) -> bool) -> (
     worst
 }
 
-/// A piece read as the authors' code reads it: first instrument, no metric input.
+/// A piece read as the authors' code reads it: first instrument, their framing, no metric
+/// input (what `--compat-2019` reads).
 fn compat_piece(midi: &Path) -> pianist_core::input::piece::Piece {
     let options = PieceOptions {
         selection: TrackSelection::FirstInstrument,
         no_metric: true,
+        framing: Framing::Authors2019,
         ..Default::default()
     };
     load_piece(midi, &options).unwrap()
+}
+
+/// The multi-track test files (`tests/reference/make_multitrack_midi.py`) and their
+/// `.roll.json` from pretty_midi 0.2.8 (`chainer3_forward.py --midi ... --roll-out`).
+fn multitrack_files() -> Vec<(String, PathBuf, serde_json::Value)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference/multitrack");
+    let mut out: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mid"))
+        .map(|midi| {
+            let name = midi.file_stem().unwrap().to_string_lossy().into_owned();
+            let json = dir.join(format!("{name}.roll.json"));
+            let text = std::fs::read_to_string(&json)
+                .unwrap_or_else(|e| panic!("{}: {e}", json.display()));
+            (name, midi, serde_json::from_str(&text).unwrap())
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(out.len(), 5, "the files of make_multitrack_midi.py");
+    out
 }
 
 fn pieces(dir: &Path) -> Vec<(String, PathBuf, PathBuf)> {
@@ -122,52 +167,131 @@ fn raw_smoothed_and_pixel_output_equal_the_authors() {
     let model =
         PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
     for (name, midi, reference) in pieces(&dir) {
-        let piece = compat_piece(&midi);
-        let n = piece.frames.len();
-        let raw_options = GenerateOptions {
-            metric: MetricMode::Off,
-            smooth: false,
-            compat_2019: true,
-            ..Default::default()
-        };
-        let raw = generate(&model, &piece.frames, &raw_options);
-        let (shape, expected) = npy(&reference.join("raw_eval.npy"));
-        assert_eq!(shape, [n as u64 - 60, 16]);
-        let (diff, frame) = max_diff(&raw, &expected, |_| false);
-        eprintln!("{name}: raw max abs diff {diff:e} (frame {frame})");
-        assert!(
-            diff < 1e-4,
-            "{name}: raw differs by {diff} at frame {frame}"
-        );
+        assert_outputs_equal(&name, &model, &compat_piece(&midi), &reference);
+    }
+}
 
-        // The authors' 7-frame zero-padded smoothing over the frames their script covers.
-        let mut smooth = raw.clone();
-        let inner = smooth_zero_padded(&raw[30..n - 30], COMPAT_2019_SMOOTH_HALF_WIDTH);
-        smooth[30..n - 30].copy_from_slice(&inner);
-        let (_, expected) = npy(&reference.join("smoothed_eval.npy"));
-        let (diff, frame) = max_diff(&smooth, &expected, |_| false);
-        eprintln!("{name}: smoothed max abs diff {diff:e} (frame {frame})");
-        assert!(
-            diff < 1e-4,
-            "{name}: smoothed differs by {diff} at frame {frame}"
-        );
+/// Our `--compat-2019` outputs of a piece against the authors' in `reference`
+/// (`raw_eval.npy`, `smoothed_eval.npy`, `pixels_eval.npy`): as many rows, raw and smoothed
+/// within 1e-4 on every row, pixels within 1.
+fn assert_outputs_equal(
+    name: &str,
+    model: &PianistModel,
+    piece: &pianist_core::input::piece::Piece,
+    reference: &Path,
+) {
+    let n = piece.frames.len();
+    let raw_options = GenerateOptions {
+        metric: MetricMode::Off,
+        smooth: false,
+        compat_2019: true,
+        ..Default::default()
+    };
+    let raw = generate(model, &piece.frames, &raw_options);
+    let (shape, expected) = npy(&reference.join("raw_eval.npy"));
+    assert_eq!(shape, [n as u64 - 60, 16], "{name}: raw rows");
+    let (diff, frame) = max_diff(&raw, &expected, |_| false);
+    eprintln!("{name}: raw max abs diff {diff:e} (frame {frame})");
+    assert!(
+        diff < 1e-4,
+        "{name}: raw differs by {diff} at frame {frame}"
+    );
 
-        let plane = model.image_plane();
-        let (shape, expected) = npy(&reference.join("pixels_eval.npy"));
-        assert_eq!(shape, [n as u64, 8, 2]);
-        let mut max_px = 0.0f64;
-        for f in 0..n {
-            let px = plane.to_pixels(&smooth[f]);
-            for j in 0..8 {
-                for c in 0..2 {
-                    max_px = max_px.max(
-                        (px.joints[j][c].trunc() as f64 - expected[(f * 8 + j) * 2 + c]).abs(),
-                    );
-                }
+    // The authors' 7-frame zero-padded smoothing over the frames their script covers.
+    let mut smooth = raw.clone();
+    let inner = smooth_zero_padded(&raw[30..n - 30], COMPAT_2019_SMOOTH_HALF_WIDTH);
+    smooth[30..n - 30].copy_from_slice(&inner);
+    let (_, expected) = npy(&reference.join("smoothed_eval.npy"));
+    let (diff, frame) = max_diff(&smooth, &expected, |_| false);
+    eprintln!("{name}: smoothed max abs diff {diff:e} (frame {frame})");
+    assert!(
+        diff < 1e-4,
+        "{name}: smoothed differs by {diff} at frame {frame}"
+    );
+
+    let plane = model.image_plane();
+    let (shape, expected) = npy(&reference.join("pixels_eval.npy"));
+    assert_eq!(shape, [n as u64, 8, 2], "{name}: pixel rows");
+    let mut max_px = 0.0f64;
+    for f in 0..n {
+        let px = plane.to_pixels(&smooth[f]);
+        for j in 0..8 {
+            for c in 0..2 {
+                max_px = max_px
+                    .max((px.joints[j][c].trunc() as f64 - expected[(f * 8 + j) * 2 + c]).abs());
             }
         }
-        eprintln!("{name}: pixels max abs diff {max_px}");
-        assert!(max_px <= 1.0, "{name}: pixels differ by {max_px}");
+    }
+    eprintln!("{name}: pixels max abs diff {max_px}");
+    assert!(max_px <= 1.0, "{name}: pixels differ by {max_px}");
+}
+
+/// Format-1 and multi-track files (other tracks ending later, a meta-only track, tempo outside
+/// track 0, a drum track first, unreleased, zero-length and sub-frame notes at the end, a
+/// note-off behind the end-of-track event): our first instrument, frame count and piano roll
+/// equal pretty_midi 0.2.8's `instruments[0]` read by the authors' framing. Needs no weights.
+#[test]
+fn multitrack_frame_count_and_piano_roll_equal_pretty_midis() {
+    for (name, midi, expected) in multitrack_files() {
+        let piece = compat_piece(&midi);
+        assert_eq!(
+            piece.performance.notes.len() as u64,
+            expected["notes"].as_u64().unwrap(),
+            "{name}: notes of the first instrument"
+        );
+        let n = expected["frames"].as_u64().unwrap() as usize;
+        assert_eq!(piece.frames.len(), n, "{name}: frame count");
+        let mut roll = vec![[false; 128]; n];
+        for run in expected["runs"].as_array().unwrap() {
+            let run: Vec<usize> = run
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap() as usize)
+                .collect();
+            for frame in &mut roll[run[1]..run[2]] {
+                frame[run[0]] = true;
+            }
+        }
+        for (f, (ours, theirs)) in piece.frames.iter().zip(&roll).enumerate() {
+            for (pitch, &down) in theirs.iter().enumerate() {
+                assert_eq!(
+                    ours.keys_down.contains(pitch as u8),
+                    down,
+                    "{name}: pitch {pitch} frame {f}"
+                );
+            }
+        }
+    }
+}
+
+/// The multi-track files through the authors' whole pipeline (pretty_midi, their network in
+/// Chainer 3, smoothing, pixels; run here by `chainer3_forward.py --midi`, since the weights'
+/// outputs may not be committed) against ours, as the shared pieces are compared.
+#[test]
+fn multitrack_outputs_equal_the_authors_pipeline() {
+    let Some(dir) = data_dir() else { return };
+    let Some(python) = chainer3_python() else {
+        return;
+    };
+    let files = multitrack_files();
+    let out = tempfile::tempdir().unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference/chainer3_forward.py");
+    let status = std::process::Command::new(&python)
+        .arg(&script)
+        .arg("--midi")
+        .args(files.iter().map(|f| &f.1))
+        .arg("--out-dir")
+        .arg(out.path())
+        .arg("--data")
+        .arg(&dir)
+        .status()
+        .unwrap_or_else(|e| panic!("{}: {e}", python.display()));
+    assert!(status.success(), "{} failed: {status}", script.display());
+    let model =
+        PianistModel::load_spec(&format!("chainer:{}", dir.join("model.npz").display())).unwrap();
+    for (name, midi, _) in files {
+        assert_outputs_equal(&name, &model, &compat_piece(&midi), &out.path().join(&name));
     }
 }
 

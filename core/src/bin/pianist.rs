@@ -17,6 +17,7 @@ use pianist_core::input::window::MetricMode;
 use pianist_core::io::motion::{write_motion, MotionFormat};
 use pianist_core::network::file::PianistModel;
 use pianist_core::network::model::{default_device, ModelConfig};
+use pianist_core::input::frames::Framing;
 use pianist_core::skeleton::{CoordFrame, Pose};
 use pianist_core::synthesis::procedural::{perform, Style};
 use pianist_core::training::dataset::{
@@ -111,6 +112,7 @@ impl BeatArgs {
             beats_file: self.beats.clone(),
             constant_tempo: self.tempo.map(|bpm| (bpm, meter)),
             no_metric: self.no_metric,
+            framing: Framing::default(),
         })
     }
 }
@@ -141,8 +143,9 @@ enum Command {
         /// No moving-average smoothing.
         #[arg(long)]
         no_smooth: bool,
-        /// Reproduce the authors' script: first instrument only, frames 30..n-30, 7-frame
-        /// zero-padded smoothing, pixels truncated to integers.
+        /// Reproduce the authors' script: the first instrument read as their pretty_midi does,
+        /// their piano-roll framing, frames 30..n-30, 7-frame zero-padded smoothing, pixels
+        /// truncated to integers.
         #[arg(long)]
         compat_2019: bool,
         /// BatchNorm on each window's own statistics (what the authors' script computes).
@@ -333,6 +336,7 @@ fn run(cli: Cli) -> Result<()> {
             let mut options = beats.options()?;
             if compat_2019 {
                 options.selection = TrackSelection::FirstInstrument;
+                options.framing = Framing::Authors2019;
             }
             let piece = load_piece(&input, &options)?;
             let started = Instant::now();

@@ -84,13 +84,62 @@ impl FrameInput {
     }
 }
 
+/// How notes become frames: this crate's rule, or the authors' (`--compat-2019`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Framing {
+    /// A note holds its key over `[onset frame, offset frame)` but at least its onset frame,
+    /// so a note shorter than a frame is still seen ([`Note::frames`]); the piece lasts to the
+    /// end of its last note's frames.
+    #[default]
+    AtLeastOneFrame,
+    /// The authors' piano roll: `[trunc(onset * 30), trunc(offset * 30))`, empty for a note
+    /// within one frame, and `trunc(max offset * 30)` frames (both divided by 1/30 in f64).
+    Authors2019,
+}
+
+impl Framing {
+    /// Frames a note holds its key down.
+    pub fn note_frames(self, note: &Note) -> std::ops::Range<i64> {
+        match self {
+            Framing::AtLeastOneFrame => note.frames(),
+            Framing::Authors2019 => frame_of(note.onset_s)..frame_of(note.offset_s),
+        }
+    }
+
+    /// Frames of a piece with these notes.
+    pub fn frame_count(self, notes: &[Note]) -> usize {
+        let end = match self {
+            Framing::AtLeastOneFrame => notes.iter().map(|n| n.frames().end).max(),
+            Framing::Authors2019 => notes
+                .iter()
+                .map(|n| n.offset_s)
+                .max_by(f64::total_cmp)
+                .map(frame_of),
+        };
+        end.unwrap_or(0).max(0) as usize
+    }
+}
+
 /// Frame records for a whole piece: `frame_count` frames from time 0, keys from `notes`,
 /// metric classes from `beats` (empty = the all-no-beat class of the ablation is decided by
 /// the caller through [`crate::input::window::MetricMode`]).
 pub fn frames_from_notes(notes: &[Note], beats: &[Beat], frame_count: usize) -> Vec<FrameInput> {
+    frames_from_notes_framed(notes, beats, frame_count, Framing::AtLeastOneFrame)
+}
+
+/// [`frames_from_notes`] with a choice of [`Framing`]; a note with no frames sets no onset.
+pub fn frames_from_notes_framed(
+    notes: &[Note],
+    beats: &[Beat],
+    frame_count: usize,
+    framing: Framing,
+) -> Vec<FrameInput> {
     let mut frames = vec![FrameInput::default(); frame_count];
     for note in notes {
-        let range = note.frames();
+        let range = framing.note_frames(note);
+        if range.is_empty() {
+            continue;
+        }
         for f in range.clone() {
             if f >= 0 && (f as usize) < frame_count {
                 frames[f as usize].keys_down.insert(note.pitch);
@@ -170,5 +219,28 @@ mod tests {
         assert!(!frames[4].has_onset());
         assert_eq!(frames[0].metric, MetricClass::Downbeat);
         assert_eq!(frames[15].metric, MetricClass::Beat);
+    }
+
+    #[test]
+    fn the_authors_framing_drops_sub_frame_notes_and_truncates_the_end() {
+        let note = |onset_s: f64, offset_s: f64| Note {
+            onset_s,
+            offset_s,
+            pitch: 60,
+            velocity: 70,
+            channel: 0,
+            track: 0,
+        };
+        // 1.00..1.01 s lies within frame 30; 0.1..0.2 s is frames 3..6 either way.
+        let notes = [note(0.1, 0.2), note(1.0, 1.01)];
+        assert_eq!(Framing::AtLeastOneFrame.frame_count(&notes), 31);
+        assert_eq!(Framing::Authors2019.frame_count(&notes), 30);
+        assert_eq!(Framing::Authors2019.note_frames(&notes[1]), 30..30);
+        assert_eq!(Framing::Authors2019.note_frames(&notes[0]), 3..6);
+        let frames = frames_from_notes_framed(&notes, &[], 31, Framing::Authors2019);
+        assert!(!frames[30].keys_down.contains(60) && !frames[30].has_onset());
+        assert!(frames[5].keys_down.contains(60) && frames[3].has_onset());
+        let frames = frames_from_notes(&notes, &[], 31);
+        assert!(frames[30].keys_down.contains(60) && frames[30].has_onset());
     }
 }

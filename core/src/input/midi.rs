@@ -1,14 +1,17 @@
 //! Notes, sustain pedal and the tempo map, read from standard MIDI files with `midly`.
 //!
 //! Every track is merged by default; [`TrackSelection::FirstInstrument`] reads only the first
-//! instrument (track, channel, program) that plays a note, as the authors' code does through
-//! pretty_midi. Time is resolved through the file's tempo map (or SMPTE time division).
+//! instrument, exactly as the authors' code does through pretty_midi
+//! ([`crate::input::authors_midi`]). Time is resolved through the file's tempo map (or SMPTE
+//! time division).
 
 use std::path::{Path, PathBuf};
 
 use midly::{MetaMessage, MidiMessage, Smf, Timing, TrackEventKind};
 
 use super::time::frame_of;
+
+use crate::input::authors_midi;
 
 /// One played note.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -94,6 +97,24 @@ impl TempoMap {
         }
     }
 
+    /// A map from tempo segments `(start tick, seconds per tick)` sorted by tick, the first at
+    /// tick 0, each segment's start time accumulated from the one before (as pretty_midi's
+    /// tick-to-time table is).
+    pub(crate) fn from_tick_scales(ticks_per_quarter: u16, scales: &[(u64, f64)]) -> Self {
+        let mut segments: Vec<(u64, f64, f64)> = Vec::with_capacity(scales.len());
+        for &(tick, scale) in scales {
+            let start_s = segments
+                .last()
+                .map_or(0.0, |&(t0, s0, scale0)| s0 + scale0 * (tick - t0) as f64);
+            segments.push((tick, start_s, scale));
+        }
+        TempoMap {
+            ticks_per_quarter: Some(ticks_per_quarter),
+            smpte_s_per_tick: 0.0,
+            segments,
+        }
+    }
+
     /// A map at one constant tempo, 480 ticks per quarter (for pieces made in memory).
     pub fn constant_bpm(bpm: f64) -> Self {
         let us = (60e6 / bpm.max(1.0)).round() as u32;
@@ -138,8 +159,10 @@ pub enum TrackSelection {
     /// Every note of every track (the default).
     #[default]
     All,
-    /// Only the first instrument that plays a note, as the authors' code (pretty_midi
-    /// `instruments[0]`): the first (track, channel, program) group with a note-on.
+    /// Only the first instrument, read as the authors' code reads it (pretty_midi 0.2.8
+    /// `instruments[0]`, see [`crate::input::authors_midi`]): the (program, channel, track)
+    /// group of the file's first note-off, tempo from track 0, unreleased and zero-length
+    /// notes dropped.
     FirstInstrument,
 }
 
@@ -313,9 +336,10 @@ pub fn parse_midi(bytes: &[u8], selection: TrackSelection) -> Result<Performance
     events.sort_by_key(|e| e.tick);
 
     let tempo_map = match smf.header.timing {
-        Timing::Metrical(tpq) if tpq.as_int() > 0 => {
-            TempoMap::metrical(tpq.as_int(), tempo_changes)
-        }
+        Timing::Metrical(tpq) if tpq.as_int() > 0 => match selection {
+            TrackSelection::All => TempoMap::metrical(tpq.as_int(), tempo_changes),
+            TrackSelection::FirstInstrument => authors_midi::tempo_map(&smf, tpq.as_int()),
+        },
         Timing::Metrical(_) => return Err(invalid("time division of 0 ticks per quarter".into())),
         Timing::Timecode(fps, subframes) => {
             if subframes == 0 {
@@ -335,8 +359,20 @@ pub fn parse_midi(bytes: &[u8], selection: TrackSelection) -> Result<Performance
         })
         .collect();
 
-    let keep = instrument_filter(&events, selection);
-    let (notes, sustain, end_tick) = pair_notes(&events, &tempo_map, keep);
+    let (notes, sustain, end_tick) = match selection {
+        TrackSelection::All => pair_notes(&events, &tempo_map, None),
+        TrackSelection::FirstInstrument => match authors_midi::first_instrument(&smf, &tempo_map) {
+            Some(first) => {
+                // The pedal of the instrument's track and channel, and the file's last tick.
+                let group = Some((first.track, first.channel, first.program));
+                let (_, sustain, end_tick) = pair_notes(&events, &tempo_map, group);
+                let mut notes = first.notes;
+                sort_notes(&mut notes);
+                (notes, sustain, end_tick)
+            }
+            None => (Vec::new(), Vec::new(), 0),
+        },
+    };
     if notes.is_empty() {
         return Err(MidiError::NoNotes {
             path: PathBuf::new(),
@@ -373,35 +409,6 @@ fn check_chunks_complete(bytes: &[u8]) -> Result<(), String> {
         pos = end;
     }
     Ok(())
-}
-
-/// The (track, channel) kept by a selection, or `None` for all.
-fn instrument_filter(events: &[TimedEvent], selection: TrackSelection) -> Option<(u16, u8, u8)> {
-    if selection == TrackSelection::All {
-        return None;
-    }
-    // pretty_midi groups notes by (program, channel, track), in order of the tracks.
-    let mut program = [[0u8; 16]; 1];
-    let mut by_track: Vec<&TimedEvent> = events.iter().collect();
-    by_track.sort_by_key(|e| (e.track, e.tick));
-    let mut current_track = u16::MAX;
-    for e in by_track {
-        if e.track != current_track {
-            current_track = e.track;
-            program = [[0u8; 16]; 1];
-        }
-        match e.kind {
-            EventKind::Program {
-                channel,
-                program: p,
-            } => program[0][channel as usize] = p,
-            EventKind::NoteOn { channel, .. } => {
-                return Some((e.track, channel, program[0][channel as usize]));
-            }
-            _ => {}
-        }
-    }
-    None
 }
 
 /// Pairs note-ons with note-offs, tracks the pedal, and finds the last tick.
@@ -505,13 +512,18 @@ fn pair_notes(
             );
         }
     }
+    sort_notes(&mut notes);
+    (notes, sustain, end_tick)
+}
+
+/// Sorts notes by onset, then pitch, then track (stable).
+fn sort_notes(notes: &mut [Note]) {
     notes.sort_by(|a, b| {
         a.onset_s
             .total_cmp(&b.onset_s)
             .then(a.pitch.cmp(&b.pitch))
             .then(a.track.cmp(&b.track))
     });
-    (notes, sustain, end_tick)
 }
 
 #[cfg(test)]

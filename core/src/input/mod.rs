@@ -2,6 +2,7 @@
 //! and from them, on the 30 fps time base, the per-frame records and the network's input
 //! windows.
 
+pub mod authors_midi;
 pub mod frames;
 pub mod hands;
 pub mod metric;

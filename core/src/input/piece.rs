@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::input::frames::{apply_sustain, frames_from_notes, FrameInput};
+use crate::input::frames::{apply_sustain, frames_from_notes_framed, FrameInput, Framing};
 use crate::input::hands::{assign_hands, Hand};
 use crate::input::metric::{
     beat_position_at, beats_constant, beats_from_tempo_map, read_asap_annotations, Beat, Meter,
@@ -61,6 +61,8 @@ pub struct PieceOptions {
     pub constant_tempo: Option<(f64, Meter)>,
     /// No metric structure at all.
     pub no_metric: bool,
+    /// How notes become frames (the authors' rule for `--compat-2019`).
+    pub framing: Framing,
 }
 
 /// Why a piece could not be read.
@@ -90,12 +92,12 @@ pub struct Piece {
 }
 
 /// Marks the keys each frame's left hand holds (the hand hint), by the hand split rule.
-fn mark_left_hand(notes: &[crate::input::midi::Note], frames: &mut [FrameInput]) {
+fn mark_left_hand(notes: &[crate::input::midi::Note], frames: &mut [FrameInput], framing: Framing) {
     for (note, hand) in notes.iter().zip(assign_hands(notes)) {
         if hand != Hand::Left {
             continue;
         }
-        for f in note.frames() {
+        for f in framing.note_frames(note) {
             if let Some(frame) = usize::try_from(f).ok().and_then(|f| frames.get_mut(f)) {
                 frame.left_hand.insert(note.pitch);
             }
@@ -123,7 +125,7 @@ pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceErr
     } else if let Some(path) = annotations {
         (read_asap_annotations(&path)?, BeatSource::Annotations(path))
     } else if let Some((bpm, meter)) = options.constant_tempo {
-        let end = performance.frame_count() as f64 / crate::input::time::FPS;
+        let end = options.framing.frame_count(&performance.notes) as f64 / crate::input::time::FPS;
         (
             beats_constant(bpm, meter, 0.0, end),
             BeatSource::Constant { bpm, meter },
@@ -133,7 +135,13 @@ pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceErr
     } else {
         (Vec::new(), BeatSource::None)
     };
-    Ok(Piece::new(midi.to_owned(), performance, beats, beat_source))
+    Ok(Piece::with_framing(
+        midi.to_owned(),
+        performance,
+        beats,
+        beat_source,
+        options.framing,
+    ))
 }
 
 impl Piece {
@@ -144,9 +152,27 @@ impl Piece {
         beats: Vec<Beat>,
         beat_source: BeatSource,
     ) -> Self {
-        let mut frames = frames_from_notes(&performance.notes, &beats, performance.frame_count());
+        Piece::with_framing(
+            midi_path,
+            performance,
+            beats,
+            beat_source,
+            Framing::AtLeastOneFrame,
+        )
+    }
+
+    /// [`Piece::new`] with a choice of [`Framing`].
+    pub fn with_framing(
+        midi_path: PathBuf,
+        performance: Performance,
+        beats: Vec<Beat>,
+        beat_source: BeatSource,
+        framing: Framing,
+    ) -> Self {
+        let count = framing.frame_count(&performance.notes);
+        let mut frames = frames_from_notes_framed(&performance.notes, &beats, count, framing);
         apply_sustain(&mut frames, &performance.sustain);
-        mark_left_hand(&performance.notes, &mut frames);
+        mark_left_hand(&performance.notes, &mut frames, framing);
         Piece {
             midi_path,
             performance,
