@@ -245,7 +245,11 @@ mod tests {
         assert_eq!(map.bpm_at(700), Some(60.0));
         assert_eq!(map.bpm_at(1000), Some(120.0));
         let first = first_instrument(&smf, &map).unwrap();
-        assert_eq!(times(&first), [(60, 1.0, 2.5)]);
+        let [(pitch, onset_s, offset_s)] = times(&first)[..] else {
+            panic!("one note expected: {first:?}");
+        };
+        assert_eq!(pitch, 60);
+        assert!((onset_s - 1.0).abs() < 1e-12 && (offset_s - 2.5).abs() < 1e-12);
     }
 
     #[test]
