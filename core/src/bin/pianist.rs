@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use pianist_core::generate::{generate, GenerateOptions};
+use pianist_core::input::frames::Framing;
 use pianist_core::input::metric::Meter;
 use pianist_core::input::midi::TrackSelection;
 use pianist_core::input::piece::{load_piece, Piece, PieceOptions};
@@ -17,7 +18,6 @@ use pianist_core::input::window::MetricMode;
 use pianist_core::io::motion::{write_motion, MotionFormat};
 use pianist_core::network::file::PianistModel;
 use pianist_core::network::model::{default_device, ModelConfig};
-use pianist_core::input::frames::Framing;
 use pianist_core::skeleton::{CoordFrame, Pose};
 use pianist_core::synthesis::procedural::{perform, Style};
 use pianist_core::training::dataset::{
