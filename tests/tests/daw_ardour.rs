@@ -305,6 +305,8 @@ fn parse_packet(packet: OscPacket, arrived: Instant) -> Result<Parsed, String> {
 /// failing or timed-out test leaves no Ardour (nor a scanner it started) behind.
 struct Group {
     child: Child,
+    /// The child has been waited for: its id (and group id) may belong to another process now.
+    reaped: bool,
     lines: Arc<Mutex<Vec<(Instant, String)>>>,
     reader: Option<std::thread::JoinHandle<()>>,
 }
@@ -333,6 +335,7 @@ impl Group {
         });
         Group {
             child,
+            reaped: false,
             lines,
             reader: Some(reader),
         }
@@ -344,9 +347,11 @@ impl Group {
         let start = Instant::now();
         loop {
             if let Some(status) = self.child.try_wait().unwrap() {
+                // Right after the exit the group id is still this group's (a process id is not
+                // reused at once): end what the child left running (a scanner holding the pipe).
+                self.kill_group();
+                self.reaped = true;
                 if let Some(reader) = self.reader.take() {
-                    // The group may still hold the pipe open (a scanner child): kill it first.
-                    self.kill_group();
                     let _ = reader.join();
                 }
                 return Ok(status.code());
@@ -374,8 +379,10 @@ impl Group {
 
 impl Drop for Group {
     fn drop(&mut self) {
-        self.kill_group();
-        let _ = self.child.wait();
+        if !self.reaped {
+            self.kill_group();
+            let _ = self.child.wait();
+        }
         if let Some(reader) = self.reader.take() {
             let _ = reader.join();
         }
@@ -584,10 +591,10 @@ fn edit_saved_state(session_file: &Path, edit: impl FnOnce(&mut serde_json::Valu
         .unwrap_or_else(|e| panic!("{}: {e}", session_file.display()));
     let (start, end, chunk) = vst3_chunk(&xml)
         .unwrap_or_else(|| panic!("no Skeleton Pianist VST3 state in {}", session_file.display()));
-    let (json_range, mut state) = state_json(&chunk);
+    let mut state = state_json(&chunk);
     edit(&mut state);
     let json = serde_json::to_vec(&state).unwrap();
-    let chunk = replace_component_state(&chunk, json_range, &json);
+    let chunk = replace_component_state(&chunk, &json);
     let encoded = base64::engine::general_purpose::STANDARD.encode(chunk);
     let edited = format!("{}{}{}", &xml[..start], encoded, &xml[end..]);
     std::fs::write(session_file, edited).unwrap();
@@ -616,8 +623,8 @@ fn read_i64(bytes: &[u8], at: usize) -> usize {
     i64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()) as usize
 }
 
-/// The component state ("Comp", nice-plug's JSON) of a chunk: its byte range and value.
-fn state_json(chunk: &[u8]) -> (std::ops::Range<usize>, serde_json::Value) {
+/// The component state ("Comp", nice-plug's JSON) of a chunk.
+fn state_json(chunk: &[u8]) -> serde_json::Value {
     assert_eq!(&chunk[..4], b"VST3", "not a VST3 state chunk");
     let list = read_i64(chunk, LIST_OFFSET_POS);
     assert_eq!(&chunk[list..list + 4], b"List", "no chunk list at {list}");
@@ -627,28 +634,41 @@ fn state_json(chunk: &[u8]) -> (std::ops::Range<usize>, serde_json::Value) {
         if &chunk[entry..entry + 4] == b"Comp" {
             let offset = read_i64(chunk, entry + 4);
             let size = read_i64(chunk, entry + 12);
-            let range = offset..offset + size;
-            let state = serde_json::from_slice(&chunk[range.clone()])
+            return serde_json::from_slice(&chunk[offset..offset + size])
                 .expect("the component state is nice-plug's JSON");
-            return (range, state);
         }
     }
     panic!("no component state in the VST3 chunk");
 }
 
-/// The chunk with its component state replaced by `json`.
-fn replace_component_state(chunk: &[u8], _old: std::ops::Range<usize>, json: &[u8]) -> Vec<u8> {
-    // Header, then the list, then the component state as the last bytes of the stream.
-    let list = VST3_HEADER_BYTES;
-    let comp = list + 8 + 20;
+/// The chunk with its component state replaced by `json`, in the layout Ardour writes: the
+/// header, each chunk in its order (the new state in place of the old), then the list.
+fn replace_component_state(chunk: &[u8], json: &[u8]) -> Vec<u8> {
+    let list = read_i64(chunk, LIST_OFFSET_POS);
+    let count = i32::from_le_bytes(chunk[list + 4..list + 8].try_into().unwrap()) as usize;
     let mut out = chunk[..VST3_HEADER_BYTES].to_vec();
-    out[LIST_OFFSET_POS..LIST_OFFSET_POS + 8].copy_from_slice(&(list as i64).to_le_bytes());
+    let mut entries = Vec::new();
+    for i in 0..count {
+        let entry = list + 8 + i * 20;
+        let id: [u8; 4] = chunk[entry..entry + 4].try_into().unwrap();
+        let (offset, size) = (read_i64(chunk, entry + 4), read_i64(chunk, entry + 12));
+        let data = if &id == b"Comp" {
+            json
+        } else {
+            &chunk[offset..offset + size]
+        };
+        entries.push((id, out.len(), data.len()));
+        out.extend_from_slice(data);
+    }
+    let list_at = out.len();
+    out[LIST_OFFSET_POS..LIST_OFFSET_POS + 8].copy_from_slice(&(list_at as i64).to_le_bytes());
     out.extend_from_slice(b"List");
-    out.extend_from_slice(&1i32.to_le_bytes());
-    out.extend_from_slice(b"Comp");
-    out.extend_from_slice(&(comp as i64).to_le_bytes());
-    out.extend_from_slice(&(json.len() as i64).to_le_bytes());
-    out.extend_from_slice(json);
+    out.extend_from_slice(&(count as i32).to_le_bytes());
+    for (id, offset, size) in entries {
+        out.extend_from_slice(&id);
+        out.extend_from_slice(&(offset as i64).to_le_bytes());
+        out.extend_from_slice(&(size as i64).to_le_bytes());
+    }
     out
 }
 
@@ -672,6 +692,9 @@ fn smoke(mode: Mode) {
     if !ardour_available() {
         return;
     }
+    // One Ardour at a time: the plugin's worker must keep up with 30 frames/s on 2 cores.
+    static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let started = Instant::now();
     let ws = Workspace::new(mode);
     let listener = Listener::start();
@@ -770,34 +793,50 @@ fn check(
         "{name}: statuses (dropped, latency) {statuses:?}"
     );
 
-    // The played stretch: the transport started at 0, so the run of frames that starts at
-    // index 0 after the plugin's free-running frames before the roll.
+    // The export, read back from disk: the frames recorded while the transport played.
+    let (clip, source) = read_motion_json_with_source(export)
+        .unwrap_or_else(|e| panic!("{name}: cannot read the export back: {e}"));
+    let source = source.unwrap_or_else(|| panic!("{name}: the export names no source"));
     let stopped_at_s = play.number("stopped_at_seconds");
-    let played_frames = (stopped_at_s * FPS).floor() as usize;
     assert!(
         stopped_at_s >= PLAY_SECONDS - 0.1,
         "{name}: stopped at {stopped_at_s} s"
     );
-    let roll_at = play.arrival("playhead_moving");
+    // Frames up to the stop; the first is where the plugin's timeline started: Ardour pre-rolls
+    // the plugin's latency before the playhead leaves 0 (live: one latency before 0).
+    let end = (stopped_at_s * FPS).floor() as i64;
+    let first = clip
+        .frames
+        .first()
+        .unwrap_or_else(|| panic!("{name}: the export is empty"))
+        .index;
+    let latency_frames = (mode.latency_samples() as f64 * FPS / SAMPLE_RATE_HZ).round() as i64;
+    assert!(
+        (-latency_frames - 2..=-latency_frames).contains(&first),
+        "{name}: the played stretch starts at frame {first}, expected one latency \
+         ({latency_frames} frames) before 0 (Ardour's pre-roll)"
+    );
+
+    // The stream: the run of frames from `first` (the frames of the plugin's free-running
+    // clock before the roll have other indices), every frame to the stop once, in order.
     let start = frames
         .iter()
-        .rposition(|f| f.index == 0 && f.arrived >= roll_at - Duration::from_millis(500))
-        .or_else(|| frames.iter().rposition(|f| f.index == 0))
-        .unwrap_or_else(|| panic!("{name}: no frame 0 among {} frames", frames.len()));
+        .rposition(|f| f.index as i64 == first)
+        .unwrap_or_else(|| panic!("{name}: no frame {first} among {} frames", frames.len()));
     let run: Vec<&Frame> = frames[start..]
         .iter()
-        .filter(|f| (f.index as usize) < played_frames)
+        .take_while(|f| (f.index as i64) < end)
         .collect();
-    let indices: Vec<i32> = run.iter().map(|f| f.index).collect();
-    let expected: Vec<i32> = (0..played_frames as i32).collect();
+    let indices: Vec<i64> = run.iter().map(|f| f.index as i64).collect();
+    let expected: Vec<i64> = (first..end).collect();
     assert_eq!(
         indices, expected,
-        "{name}: every frame of the played {stopped_at_s} s once, in order"
+        "{name}: every frame of the played stretch (to {stopped_at_s} s) once, in order"
     );
     let mut max_dt_err_s = 0.0f64;
     let mut max_beat_err = 0.0f64;
     for (i, f) in run.iter().enumerate() {
-        let dt = f.time_s - i as f64 / FPS;
+        let dt = f.time_s - f.index as f64 / FPS;
         max_dt_err_s = max_dt_err_s.max(dt.abs());
         max_beat_err = max_beat_err.max((f.beats - f.time_s * TEMPO_BPM / 60.0).abs());
         assert_eq!(f.joint_messages, 8, "{name}: frame {i}: joint messages");
@@ -841,22 +880,19 @@ fn check(
          expected {expected_align_s:+.3} s"
     );
 
-    // The export, read back from disk: every played frame, as streamed.
-    let (clip, source) = read_motion_json_with_source(export)
-        .unwrap_or_else(|e| panic!("{name}: cannot read the export back: {e}"));
-    let source = source.unwrap_or_else(|| panic!("{name}: the export names no source"));
+    // The export holds the same frames as streamed.
     assert_eq!(
         clip.frames.len(),
-        played_frames,
-        "{name}: exported frames for {stopped_at_s} s played"
+        run.len(),
+        "{name}: exported frames for the played stretch"
     );
     let plane = clip
         .image_plane
         .unwrap_or_else(|| panic!("{name}: the export has no image plane"));
     for (i, f) in clip.frames.iter().enumerate() {
-        assert_eq!(f.index, i as i64, "{name}: exported frame index");
+        assert_eq!(f.index, first + i as i64, "{name}: exported frame index");
         assert!(
-            (f.time_s - i as f64 / FPS).abs() < 1e-9,
+            (f.time_s - f.index as f64 / FPS).abs() < 1e-9,
             "{name}: exported frame {i} at {} s",
             f.time_s
         );
