@@ -136,15 +136,14 @@ fn plugin_library() -> PathBuf {
 }
 
 /// Lays out `DIR/Skeleton Pianist.vst3/Contents/x86_64-linux/Skeleton Pianist.so` around the
-/// library (a hard link, a copy across file systems) and returns the bundle.
+/// library (a copy) and returns the bundle.
 fn make_bundle(library: &Path, dir: &Path) -> PathBuf {
     let bundle = dir.join(BUNDLE_NAME);
     let arch = bundle.join("Contents/x86_64-linux");
     std::fs::create_dir_all(&arch).unwrap();
     let so = arch.join("Skeleton Pianist.so");
-    if std::fs::hard_link(library, &so).is_err() {
-        std::fs::copy(library, &so).expect("cannot copy the plugin library into the bundle");
-    }
+    // A copy (not a hard link: Ardour then leaves the plugin out of its list).
+    std::fs::copy(library, &so).expect("cannot copy the plugin library into the bundle");
     // Ardour trusts its VST3 cache only when the module is older, in whole seconds, than the
     // cache file: a module made in the same second as the scan is left out of the plugin list.
     let past = SystemTime::now() - Duration::from_secs(10);
@@ -230,7 +229,9 @@ impl Listener {
         if let Some(t) = self.thread.take() {
             t.join().expect("the listener thread panicked");
         }
-        let take = |m: &Mutex<Vec<_>>| std::mem::take(&mut *m.lock().unwrap());
+        fn take<T>(m: &Mutex<Vec<T>>) -> Vec<T> {
+            std::mem::take(&mut *m.lock().unwrap())
+        }
         (
             take(&self.frames),
             take(&self.status_latencies),
