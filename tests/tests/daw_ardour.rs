@@ -449,6 +449,11 @@ impl Workspace {
     fn new(mode: Mode) -> Workspace {
         let target = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/daw-tests");
         std::fs::create_dir_all(&target).unwrap();
+        // Without `..`: the scanner keys its cache by the module path as given, Ardour looks it
+        // up by the resolved path, so a `..` in HOME leaves the plugin out of the list.
+        let target = target
+            .canonicalize()
+            .unwrap_or_else(|e| panic!("{}: {e}", target.display()));
         let dir = tempfile::Builder::new()
             .prefix(&format!("ardour-{}-", mode.name()))
             .tempdir_in(&target)
@@ -494,6 +499,19 @@ impl Workspace {
     fn path(&self, name: &str) -> PathBuf {
         self.dir.path().join(name)
     }
+}
+
+impl Drop for Workspace {
+    /// A failing test keeps its work folder (HOME, session, logs) for inspection.
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.dir.disable_cleanup(true);
+            eprintln!("kept the Ardour work folder {}", self.dir.path().display());
+        }
+    }
+}
+
+impl Workspace {
 
     /// A command with this HOME and XDG folders, run in the work folder.
     fn command(&self, program: &str) -> Command {
