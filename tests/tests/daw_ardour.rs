@@ -31,7 +31,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime};
 
 use base64::Engine as _;
-use pianist_core::motion::read_motion_json_with_source;
+use pianist_core::io::motion::read_motion_json_with_source;
 use rosc::{OscPacket, OscType};
 
 /// Ardour's headless Lua session tool (Debian package `ardour`).
@@ -485,7 +485,10 @@ impl Workspace {
         );
         let cache = home.join(".cache/ardour7/vst");
         let cached = std::fs::read_dir(&cache)
-            .map(|d| d.flatten().any(|e| e.path().extension().is_some_and(|x| x == "v3i")))
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.path().extension().is_some_and(|x| x == "v3i"))
+            })
             .unwrap_or(false);
         assert!(
             cached,
@@ -512,7 +515,6 @@ impl Drop for Workspace {
 }
 
 impl Workspace {
-
     /// A command with this HOME and XDG folders, run in the work folder.
     fn command(&self, program: &str) -> Command {
         let home = self.path("home");
@@ -562,8 +564,8 @@ fn daw_dir() -> PathBuf {
 
 /// The notes of `tests/daw/smoke_notes.lua` as a score: right hand every 1/8 s (0.1 s long),
 /// left hand on every fourth (0.2 s long), for `seconds`.
-fn generator_score(seconds: f64) -> pianist_core::compose::Composition {
-    use pianist_core::notes::Note;
+fn generator_score(seconds: f64) -> pianist_core::synthesis::compose::Composition {
+    use pianist_core::input::midi::Note;
     const RIGHT: [u8; 12] = [60, 64, 67, 72, 76, 79, 84, 79, 76, 72, 67, 64];
     const LEFT: [u8; 4] = [36, 43, 48, 43];
     let mut notes = Vec::new();
@@ -590,11 +592,11 @@ fn generator_score(seconds: f64) -> pianist_core::compose::Composition {
         }
     }
     notes.sort_by(|a, b| a.onset_s.total_cmp(&b.onset_s));
-    pianist_core::compose::Composition {
+    pianist_core::synthesis::compose::Composition {
         notes,
         sustain: Vec::new(),
         beats: Vec::new(),
-        meter: pianist_core::metric::Meter {
+        meter: pianist_core::input::metric::Meter {
             numerator: 4,
             denominator: 4,
         },
@@ -608,8 +610,12 @@ fn generator_score(seconds: f64) -> pianist_core::compose::Composition {
 fn edit_saved_state(session_file: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
     let xml = std::fs::read_to_string(session_file)
         .unwrap_or_else(|e| panic!("{}: {e}", session_file.display()));
-    let (start, end, chunk) = vst3_chunk(&xml)
-        .unwrap_or_else(|| panic!("no Skeleton Pianist VST3 state in {}", session_file.display()));
+    let (start, end, chunk) = vst3_chunk(&xml).unwrap_or_else(|| {
+        panic!(
+            "no Skeleton Pianist VST3 state in {}",
+            session_file.display()
+        )
+    });
     let mut state = state_json(&chunk);
     edit(&mut state);
     let json = serde_json::to_vec(&state).unwrap();
@@ -729,25 +735,36 @@ fn smoke(mode: Mode) {
     if mode == Mode::Anticipation {
         std::fs::write(
             &score,
-            pianist_core::compose::to_midi_bytes(&generator_score(PLAY_SECONDS + 2.0)),
+            pianist_core::synthesis::compose::to_midi_bytes(&generator_score(PLAY_SECONDS + 2.0)),
         )
         .unwrap();
     }
     let target = format!("127.0.0.1:{}", listener.port);
     edit_saved_state(&ws.path("session/smoke.ardour"), |state| {
-        assert_eq!(
-            state["params"]["mode"],
-            serde_json::json!({ "string": mode.name() }),
-            "Ardour saved the Mode set through its parameter API"
+        // The Mode set through Ardour's parameter API is in Ardour's own XML, which Ardour
+        // applies after this state when it loads the session (the play phase checks it); the
+        // chunk may still hold the mode the plugin had before.
+        assert!(
+            ["live", "anticipation", "procedural"]
+                .map(|m| serde_json::json!({ "string": m }))
+                .contains(&state["params"]["mode"]),
+            "the saved state has no known Mode: {}",
+            state["params"]["mode"]
         );
         set_field(state, "osc-target", serde_json::json!(target));
-        set_field(state, "export-path", serde_json::json!(export.display().to_string()));
+        set_field(
+            state,
+            "export-path",
+            serde_json::json!(export.display().to_string()),
+        );
         set_field(state, "export-on-stop", serde_json::json!(true));
         match mode {
             Mode::Live => {}
-            Mode::Anticipation => {
-                set_field(state, "score-path", serde_json::json!(score.display().to_string()))
-            }
+            Mode::Anticipation => set_field(
+                state,
+                "score-path",
+                serde_json::json!(score.display().to_string()),
+            ),
             // Procedural mode needs no model: point it at one that does not exist.
             Mode::Procedural => set_field(
                 state,
@@ -804,11 +821,29 @@ fn check(
         mode.latency_samples(),
         "{name}: Ardour's latency of the plugin"
     );
-    assert!(!statuses.is_empty(), "{name}: no /pianist/status message");
-    assert!(
-        statuses
+    assert_eq!(
+        play.number("mode_param"),
+        [Mode::Live, Mode::Anticipation, Mode::Procedural]
             .iter()
-            .all(|&(dropped, latency)| dropped == 0 && latency as i64 == mode.latency_samples()),
+            .position(|&m| m == mode)
+            .unwrap() as f64,
+        "{name}: the Mode Ardour restored"
+    );
+    assert!(!statuses.is_empty(), "{name}: no /pianist/status message");
+    // Before the worker has built the mode's engine the plugin may still report the default
+    // (live) latency; from the first status with the mode's latency on, every one has it.
+    let settled = statuses
+        .iter()
+        .position(|&(_, latency)| latency as i64 == mode.latency_samples())
+        .unwrap_or_else(|| panic!("{name}: no status with the mode's latency: {statuses:?}"));
+    assert!(
+        statuses[..settled]
+            .iter()
+            .all(|&(_, latency)| latency as i64 == Mode::Live.latency_samples())
+            && statuses[settled..]
+                .iter()
+                .all(|&(_, latency)| latency as i64 == mode.latency_samples())
+            && statuses.iter().all(|&(dropped, _)| dropped == 0),
         "{name}: statuses (dropped, latency) {statuses:?}"
     );
 
@@ -860,7 +895,9 @@ fn check(
         max_beat_err = max_beat_err.max((f.beats - f.time_s * TEMPO_BPM / 60.0).abs());
         assert_eq!(f.joint_messages, 8, "{name}: frame {i}: joint messages");
         assert!(
-            f.coords.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)),
+            f.coords
+                .iter()
+                .all(|v| v.is_finite() && (0.0..=1.0).contains(v)),
             "{name}: frame {i}: coordinates {:?}",
             f.coords
         );
@@ -881,7 +918,10 @@ fn check(
             hi - lo
         })
         .fold(0.0f32, f32::max);
-    assert!(motion > 1e-3, "{name}: the skeleton did not move ({motion})");
+    assert!(
+        motion > 1e-3,
+        "{name}: the skeleton did not move ({motion})"
+    );
 
     // When the stop was requested, the newest frame is at the playhead (no latency) or one
     // latency before it (live: the pose of a frame comes out once its future has been played).
@@ -915,12 +955,19 @@ fn check(
             "{name}: exported frame {i} at {} s",
             f.time_s
         );
-        let beat = f.beat.unwrap_or_else(|| panic!("{name}: frame {i} has no beat"));
+        let beat = f
+            .beat
+            .unwrap_or_else(|| panic!("{name}: frame {i} has no beat"));
+        // Ardour's musical position, as streamed (a few samples off the frame's time).
         assert!(
-            (beat - f.time_s * TEMPO_BPM / 60.0).abs() < 1e-6,
-            "{name}: exported frame {i} beat {beat}"
+            (beat - f.time_s * TEMPO_BPM / 60.0).abs() < 1e-3 && (beat - run[i].beats).abs() < 1e-4,
+            "{name}: exported frame {i} beat {beat}, streamed {}",
+            run[i].beats
         );
-        assert!(f.all_valid(), "{name}: exported frame {i} has invalid joints");
+        assert!(
+            f.all_valid(),
+            "{name}: exported frame {i} has invalid joints"
+        );
         let unit = plane.to_unit(&f.pose);
         let streamed = &run[i].coords;
         for (j, xy) in unit.joints.iter().enumerate() {
@@ -937,11 +984,17 @@ fn check(
     let model = source.model.as_deref().unwrap_or("");
     match mode {
         Mode::Live => {
-            assert_eq!(model, "embedded default model", "{name}: the export's model");
+            assert_eq!(
+                model, "embedded default model",
+                "{name}: the export's model"
+            );
             assert_eq!(source.midi, None);
         }
         Mode::Anticipation => {
-            assert_eq!(model, "embedded default model", "{name}: the export's model");
+            assert_eq!(
+                model, "embedded default model",
+                "{name}: the export's model"
+            );
             assert_eq!(source.midi.as_deref(), Some(&*score.display().to_string()));
         }
         Mode::Procedural => {
