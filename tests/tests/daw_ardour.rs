@@ -18,6 +18,8 @@
 //! test build. Every wait has a deadline; Ardour runs in its own process group, killed when a
 //! test ends or fails.
 
+// host_support loads the plugin library (an unsafe call), as in every host test.
+#[allow(unsafe_code)]
 mod host_support;
 
 use std::collections::HashMap;
@@ -365,6 +367,8 @@ impl Group {
         }
     }
 
+    // Killing a process group has no safe std API.
+    #[allow(unsafe_code)]
     fn kill_group(&mut self) {
         let pgid = self.child.id() as i32;
         // SAFETY: kill(2) on the process group this struct created; no memory is involved.
