@@ -423,3 +423,123 @@ fn eval_lopo_bad_data_gives_one_clear_line() {
         &table,
     );
 }
+
+#[test]
+fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
+    let dir = tempfile::tempdir().unwrap();
+    let midis = dir.path().join("midi");
+    std::fs::create_dir_all(midis.join("sub")).unwrap();
+    for (k, name) in ["one.mid", "sub/two.mid"].iter().enumerate() {
+        let piece = pianist_core::synthesis::compose::compose(10 + k as u64, 12.0);
+        std::fs::write(midis.join(name), pianist_core::synthesis::compose::to_midi_bytes(&piece)).unwrap();
+    }
+    let (md, json, png, saved) = (
+        dir.path().join("t.md"),
+        dir.path().join("t.json"),
+        dir.path().join("t.png"),
+        dir.path().join("ref"),
+    );
+    let out = pianist(&[
+        "compare",
+        s(&midis),
+        "--a",
+        "embedded",
+        "--b",
+        "procedural:expressive:3",
+        "--table",
+        s(&md),
+        "--json",
+        s(&json),
+        "--chart",
+        s(&png),
+        "--save-b",
+        s(&saved),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = std::fs::read_to_string(&md).unwrap();
+    assert!(table.contains("| mean Pearson r per coordinate with B |"), "{table}");
+    assert!(table.contains("| sub/two |"), "{table}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["pieces"].as_array().unwrap().len(), 2);
+    let mae = report["overall"]["table"]["mae"].as_f64().unwrap();
+    assert!(mae > 0.0 && mae < 2.0, "{mae}");
+    assert!(report["overall"]["raw"]["a"]["jerk"].as_f64().unwrap() > 0.0);
+    assert_eq!(report["b"]["spec"], "procedural:expressive:3");
+    let png_bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&png_bytes[1..4], b"PNG");
+    assert!(saved.join("sub/two.json").exists());
+
+    // The saved reference gives the same figures.
+    let json2 = dir.path().join("t2.json");
+    let motion = format!("motion:{}", saved.display());
+    let out = pianist(&[
+        "compare", s(&midis), "--a", "embedded", "--b", &motion, "--json", s(&json2),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let again: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json2).unwrap()).unwrap();
+    assert_eq!(again["overall"], report["overall"]);
+}
+
+#[test]
+fn compare_bad_inputs_give_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let midi = example_midi(dir.path(), 6.0);
+    let json = dir.path().join("out.json");
+    // A missing folder.
+    let out = pianist(&[
+        "compare",
+        "/no/such/folder",
+        "--b",
+        "procedural",
+        "--json",
+        s(&json),
+    ]);
+    assert_clean_failure(&out, "/no/such/folder", &json);
+    assert_eq!(out.status.code(), Some(1));
+    // A reference that is not a model file.
+    let bad = dir.path().join("model.npz");
+    std::fs::write(&bad, b"not a model").unwrap();
+    let spec = format!("chainer:{}", bad.display());
+    let out = pianist(&["compare", s(&midi), "--b", &spec, "--json", s(&json)]);
+    assert_clean_failure(&out, "model.npz", &json);
+    let bad_model = dir.path().join("m.safetensors");
+    std::fs::write(&bad_model, b"garbage").unwrap();
+    let out = pianist(&["compare", s(&midi), "--b", s(&bad_model), "--json", s(&json)]);
+    assert_clean_failure(&out, "not a Skeleton Pianist model", &json);
+    // A motion folder whose file has the wrong number of frames, or is unreadable.
+    let motion_dir = dir.path().join("motion");
+    std::fs::create_dir_all(&motion_dir).unwrap();
+    let other = example_midi(&motion_dir, 3.0);
+    let gen = pianist(&[
+        "generate",
+        s(&other),
+        "--generator",
+        "procedural",
+        "--out",
+        s(&motion_dir.join("example.json")),
+    ]);
+    assert!(gen.status.success());
+    let spec = format!("motion:{}", motion_dir.display());
+    let out = pianist(&["compare", s(&midi), "--b", &spec, "--json", s(&json)]);
+    assert_clean_failure(&out, "frames, but its MIDI file has", &json);
+    std::fs::write(motion_dir.join("example.json"), b"{").unwrap();
+    let out = pianist(&["compare", s(&midi), "--b", &spec, "--json", s(&json)]);
+    assert_clean_failure(&out, "example.json", &json);
+    // No such motion folder, a bad spec, a missing --b (a usage error: exit 2).
+    let out = pianist(&["compare", s(&midi), "--b", "motion:/no/motion", "--json", s(&json)]);
+    assert_clean_failure(&out, "motion folder not found", &json);
+    let out = pianist(&["compare", s(&midi), "--b", "procedural:wild", "--json", s(&json)]);
+    assert_clean_failure(&out, "unknown style", &json);
+    let out = pianist(&["compare", s(&midi)]);
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -27,6 +27,8 @@ use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
 };
 
+#[path = "pianist/compare_cmd.rs"]
+mod compare_cmd;
 #[path = "pianist/eval_cmd.rs"]
 mod eval_cmd;
 
@@ -157,6 +159,9 @@ enum Command {
     /// Mean absolute error of a model on recordings, against the mean-pose baseline; with
     /// --lopo, leave-one-piece-out training and testing like the paper.
     Eval(EvalArgs),
+    /// Judge a generator: two generators (models, the procedural performer, motion files) on
+    /// the same MIDI files, A measured against the reference B in one camera's pixels.
+    Compare(compare_cmd::CompareArgs),
     /// Generate motion for the built-in example with the embedded model.
     Demo {
         /// Directory to write the example MIDI and its motion into.
@@ -398,6 +403,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => run_train(args),
         Command::Eval(args) if args.lopo.requested() => eval_cmd::run(&args.data, &args.lopo),
         Command::Eval(args) => run_eval(args),
+        Command::Compare(args) => compare_cmd::run(&args),
         Command::Demo { out_dir } => run_demo(&out_dir),
         Command::Bench {
             stream_steps,

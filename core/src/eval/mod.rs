@@ -7,6 +7,7 @@ use crate::input::piece::PieceError;
 use crate::training::train::TrainError;
 
 pub mod asap;
+pub mod compare;
 pub mod lopo;
 mod report;
 
