@@ -460,7 +460,11 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
     std::fs::create_dir_all(midis.join("sub")).unwrap();
     for (k, name) in ["one.mid", "sub/two.mid"].iter().enumerate() {
         let piece = pianist_core::synthesis::compose::compose(10 + k as u64, 12.0);
-        std::fs::write(midis.join(name), pianist_core::synthesis::compose::to_midi_bytes(&piece)).unwrap();
+        std::fs::write(
+            midis.join(name),
+            pianist_core::synthesis::compose::to_midi_bytes(&piece),
+        )
+        .unwrap();
     }
     let (md, json, png, saved) = (
         dir.path().join("t.md"),
@@ -490,7 +494,10 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
         String::from_utf8_lossy(&out.stderr)
     );
     let table = std::fs::read_to_string(&md).unwrap();
-    assert!(table.contains("| mean Pearson r per coordinate with B |"), "{table}");
+    assert!(
+        table.contains("| mean Pearson r per coordinate with B |"),
+        "{table}"
+    );
     assert!(table.contains("| sub/two |"), "{table}");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -507,7 +514,14 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
     let json2 = dir.path().join("t2.json");
     let motion = format!("motion:{}", saved.display());
     let out = pianist(&[
-        "compare", s(&midis), "--a", "embedded", "--b", &motion, "--json", s(&json2),
+        "compare",
+        s(&midis),
+        "--a",
+        "embedded",
+        "--b",
+        &motion,
+        "--json",
+        s(&json2),
     ]);
     assert!(
         out.status.success(),
@@ -543,7 +557,14 @@ fn compare_bad_inputs_give_one_clear_line() {
     assert_clean_failure(&out, "model.npz", &json);
     let bad_model = dir.path().join("m.safetensors");
     std::fs::write(&bad_model, b"garbage").unwrap();
-    let out = pianist(&["compare", s(&midi), "--b", s(&bad_model), "--json", s(&json)]);
+    let out = pianist(&[
+        "compare",
+        s(&midi),
+        "--b",
+        s(&bad_model),
+        "--json",
+        s(&json),
+    ]);
     assert_clean_failure(&out, "not a Skeleton Pianist model", &json);
     // A motion folder whose file has the wrong number of frames, or is unreadable.
     let motion_dir = dir.path().join("motion");
@@ -565,9 +586,23 @@ fn compare_bad_inputs_give_one_clear_line() {
     let out = pianist(&["compare", s(&midi), "--b", &spec, "--json", s(&json)]);
     assert_clean_failure(&out, "example.json", &json);
     // No such motion folder, a bad spec, a missing --b (a usage error: exit 2).
-    let out = pianist(&["compare", s(&midi), "--b", "motion:/no/motion", "--json", s(&json)]);
+    let out = pianist(&[
+        "compare",
+        s(&midi),
+        "--b",
+        "motion:/no/motion",
+        "--json",
+        s(&json),
+    ]);
     assert_clean_failure(&out, "motion folder not found", &json);
-    let out = pianist(&["compare", s(&midi), "--b", "procedural:wild", "--json", s(&json)]);
+    let out = pianist(&[
+        "compare",
+        s(&midi),
+        "--b",
+        "procedural:wild",
+        "--json",
+        s(&json),
+    ]);
     assert_clean_failure(&out, "unknown style", &json);
     let out = pianist(&["compare", s(&midi)]);
     assert_eq!(out.status.code(), Some(2));

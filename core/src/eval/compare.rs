@@ -62,14 +62,14 @@ use crate::eval::asap::{find_asap_performances, spread_selection};
 use crate::eval::EvalError;
 use crate::generate::{run_model, GenerateOptions};
 use crate::input::metric::BeatKind;
-use crate::network::file::{ModelError, PianistModel};
-use crate::io::motion::{read_motion_json, read_motion_jsonl, write_motion, MotionError};
-use crate::input::time::{frame_of, FPS};
 use crate::input::piece::{load_piece, Piece, PieceError, PieceOptions};
-use crate::synthesis::procedural::{perform, Style};
+use crate::input::time::{frame_of, FPS};
+use crate::input::window::MetricMode;
+use crate::io::motion::{read_motion_json, read_motion_jsonl, write_motion, MotionError};
+use crate::network::file::{ModelError, PianistModel};
 use crate::skeleton::{joint, CoordFrame, ImagePlane, Pose, JOINT_COUNT, LIMBS, POSE_VALUES};
 use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
-use crate::input::window::MetricMode;
+use crate::synthesis::procedural::{perform, Style};
 
 /// A wrist moving less than this many pixels from one frame to the next is still.
 pub const STILL_WRIST_PX_PER_FRAME: f64 = 0.17;
@@ -367,13 +367,7 @@ impl Generator {
                 })
             }
             Generator::Procedural { style, seed, .. } => {
-                let px = perform(
-                    &piece.performance.notes,
-                    &piece.beats,
-                    n,
-                    style,
-                    *seed,
-                );
+                let px = perform(&piece.performance.notes, &piece.beats, n, style, *seed);
                 Ok(GeneratedMotion {
                     default_px: px.clone(),
                     raw_px: px,
@@ -699,11 +693,7 @@ pub fn hand_pitch_centroids(piece: &Piece) -> [Vec<f64>; 2] {
             .iter()
             .map(|f| {
                 let left = f.keys_down.0 & f.left_hand.0;
-                let keys = if h == 0 {
-                    left
-                } else {
-                    f.keys_down.0 & !left
-                };
+                let keys = if h == 0 { left } else { f.keys_down.0 & !left };
                 let (mut sum, mut count) = (0u32, 0u32);
                 for k in 0..128u32 {
                     if keys >> k & 1 == 1 {
@@ -888,9 +878,10 @@ pub fn motion_figures(
     let p = to_units(poses_px, unit_px);
     let n = p.len();
     let spread = mean((0..POSE_VALUES).map(|c| std_dev(&column(&p, c))));
-    let speed = mean(p.windows(2).flat_map(|w| {
-        (0..JOINT_COUNT).map(move |j| dist(joint_xy(&w[1], j), joint_xy(&w[0], j)))
-    }));
+    let speed =
+        mean(p.windows(2).flat_map(|w| {
+            (0..JOINT_COUNT).map(move |j| dist(joint_xy(&w[1], j), joint_xy(&w[0], j)))
+        }));
     let wrists = [joint::RIGHT_WRIST, joint::LEFT_WRIST];
     let still_wrists = mean(p.windows(2).flat_map(|w| {
         wrists.iter().map(move |&j| {
@@ -954,7 +945,11 @@ pub fn figure_set(
     pitch: &[Vec<f64>; 2],
     downbeats: &[f64],
 ) -> FigureSet {
-    assert_eq!(a_px.len(), b_px.len(), "one pose per frame from each generator");
+    assert_eq!(
+        a_px.len(),
+        b_px.len(),
+        "one pose per frame from each generator"
+    );
     let a = to_units(a_px, unit_px);
     let b = to_units(b_px, unit_px);
     let mae = mean(
@@ -1474,13 +1469,8 @@ impl CompareReport {
             .ok_or_else(|| chart_error("no performance was compared".into()))?;
         let (w, h) = (1200u32, 560u32);
         let mut buf = vec![0u8; (w * h * 3) as usize];
-        draw_trails(
-            excerpt,
-            [&self.a.spec, &self.b.spec],
-            &mut buf,
-            (w, h),
-        )
-        .map_err(chart_error)?;
+        draw_trails(excerpt, [&self.a.spec, &self.b.spec], &mut buf, (w, h))
+            .map_err(chart_error)?;
         let img = image::RgbImage::from_raw(w, h, buf).expect("buffer matches the size");
         let mut png = Vec::new();
         img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
@@ -1604,8 +1594,7 @@ mod tests {
                 let mut v = [0.0f32; POSE_VALUES];
                 for (c, x) in v.iter_mut().enumerate() {
                     let w = 0.05 + 0.01 * c as f64;
-                    *x = (300.0 + 10.0 * c as f64 + 20.0 * (w * t as f64 + c as f64).sin())
-                        as f32;
+                    *x = (300.0 + 10.0 * c as f64 + 20.0 * (w * t as f64 + c as f64).sin()) as f32;
                 }
                 Pose::from_interleaved(&v)
             })
@@ -1718,7 +1707,11 @@ mod tests {
         let g = motion_figures(&faster, UNIT, &no_pitch(n), &vec![0.0; n]);
         assert_eq!(g.still_wrists, 0.0);
         // Speed: 6 joints at 1 px, 2 at 0.1 px, per frame.
-        assert!(close(f.speed * UNIT, (6.0 + 0.2) / 8.0, 1e-6), "{}", f.speed);
+        assert!(
+            close(f.speed * UNIT, (6.0 + 0.2) / 8.0, 1e-6),
+            "{}",
+            f.speed
+        );
     }
 
     fn with_wrists(n: usize, at: impl Fn(usize) -> [f32; 2]) -> Vec<Pose> {
@@ -1765,7 +1758,9 @@ mod tests {
         let poses: Vec<Pose> = (0..n)
             .map(|t| {
                 let mut p = moving(1)[0];
-                let drops = (0..=t).filter(|&s| s >= 4 && downbeats[s - 4] > 0.0).count();
+                let drops = (0..=t)
+                    .filter(|&s| s >= 4 && downbeats[s - 4] > 0.0)
+                    .count();
                 p.joints[joint::NOSE][1] = 200.0 + 3.0 * drops as f32;
                 p
             })
@@ -1832,8 +1827,10 @@ mod tests {
             track_count: 1,
         };
         let mut p = Piece::new(PathBuf::from("x.mid"), performance, beats, BeatSource::None);
-        p.frames
-            .resize((frames_s * FPS) as usize, crate::input::frames::FrameInput::default());
+        p.frames.resize(
+            (frames_s * FPS) as usize,
+            crate::input::frames::FrameInput::default(),
+        );
         p
     }
 
@@ -1935,7 +1932,10 @@ mod tests {
     #[test]
     fn generator_specs_parse() {
         let p = |s: &str| s.parse::<GeneratorSpec>();
-        assert_eq!(p("embedded").unwrap(), GeneratorSpec::Model("embedded".into()));
+        assert_eq!(
+            p("embedded").unwrap(),
+            GeneratorSpec::Model("embedded".into())
+        );
         assert_eq!(
             p("chainer:x/model.npz").unwrap(),
             GeneratorSpec::Model("chainer:x/model.npz".into())
@@ -1954,8 +1954,17 @@ mod tests {
                 seed: 7
             }
         );
-        assert_eq!(p("motion:out").unwrap(), GeneratorSpec::Motion("out".into()));
-        for bad in ["procedural:wild", "procedural:calm:x", "procedural:calm:1:2", "motion:", ""] {
+        assert_eq!(
+            p("motion:out").unwrap(),
+            GeneratorSpec::Motion("out".into())
+        );
+        for bad in [
+            "procedural:wild",
+            "procedural:calm:x",
+            "procedural:calm:1:2",
+            "motion:",
+            "",
+        ] {
             let e = p(bad).unwrap_err().to_string();
             assert!(e.starts_with(&format!("generator '{bad}'")), "{e}");
         }
@@ -1971,7 +1980,11 @@ mod tests {
         let composition = crate::synthesis::compose::compose(3, 12.0);
         let midi = dir.path().join("in/piece.mid");
         std::fs::create_dir_all(midi.parent().unwrap()).unwrap();
-        std::fs::write(&midi, crate::synthesis::compose::to_midi_bytes(&composition)).unwrap();
+        std::fs::write(
+            &midi,
+            crate::synthesis::compose::to_midi_bytes(&composition),
+        )
+        .unwrap();
         let perfs = find_performances(&[dir.path().join("in")], None).unwrap();
         assert_eq!(perfs.len(), 1);
         assert_eq!(perfs[0].name, "piece");
@@ -2029,7 +2042,10 @@ mod tests {
         std::fs::write(&bad, b"garbage").unwrap();
         let spec = GeneratorSpec::Model(bad.display().to_string());
         let e = Generator::load(&spec).unwrap_err().to_string();
-        assert!(e.contains("bad.pianist") && e.contains("not a Skeleton Pianist model"), "{e}");
+        assert!(
+            e.contains("bad.pianist") && e.contains("not a Skeleton Pianist model"),
+            "{e}"
+        );
         let e = Generator::load(&GeneratorSpec::Motion(dir.path().join("none")))
             .unwrap_err()
             .to_string();
