@@ -1620,7 +1620,8 @@ mod tests {
         assert!(close(f.jerk_ratio, 1.0, 1e-12));
         assert!(f.mean_pose_mae > 0.0);
         assert_eq!(f.mae_ratio, 0.0);
-        assert_eq!(f.a, f.b);
+        // Debug text, so that the figures undefined on both sides (NaN) compare equal too.
+        assert_eq!(format!("{:?}", f.a), format!("{:?}", f.b));
     }
 
     #[test]
@@ -1654,9 +1655,10 @@ mod tests {
         let f = motion_figures(&still, UNIT, &no_pitch(n), &vec![0.0; n]);
         assert_eq!(f.speed, 0.0);
         assert_eq!(f.still_wrists, 1.0);
-        assert_eq!(f.spread, 0.0);
-        assert_eq!(f.jerk, 0.0);
-        assert_eq!(f.limb_cv, 0.0);
+        // The mean of equal values is exact only up to rounding.
+        assert!(f.spread.abs() < 1e-9, "spread {}", f.spread);
+        assert!(f.jerk.abs() < 1e-9, "jerk {}", f.jerk);
+        assert!(f.limb_cv.abs() < 1e-9, "limb cv {}", f.limb_cv);
         assert!(f.axis_ratio.is_nan(), "no axes without motion");
         // Against a moving reference: r 0, and the MAE of B's own mean pose is the statue's.
         let b = moving(n);
@@ -1788,8 +1790,9 @@ mod tests {
             })
             .collect();
         let f = motion_figures(&poses, 1.0, &no_pitch(n), &vec![0.0; n]);
-        // Third difference of 0.01 t^3 is 0.06 a frame^3.
-        assert!(close(f.jerk, 0.06 * 27_000.0, 1e-2), "{}", f.jerk);
+        // Third difference of 0.01 t^3 is 0.06 a frame^3; the poses are f32, and third
+        // differences of values up to 1,200 px keep about 1e-4 of relative precision.
+        assert!(close(f.jerk, 0.06 * 27_000.0, 0.5), "{}", f.jerk);
         // The neck-nose limb alternates 10 and 30 px long (CV 0.5), the others stay 10 px.
         let poses: Vec<Pose> = (0..n)
             .map(|t| {
