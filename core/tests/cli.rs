@@ -46,6 +46,29 @@ fn assert_clean_failure(out: &Output, names: &str, out_file: &Path) {
     assert!(!out_file.exists(), "no output may be written on failure");
 }
 
+/// Like [`assert_clean_failure`] for a failure found after the run started: progress lines may
+/// come first, and the error is then the one last line.
+fn assert_clean_failure_after_progress(out: &Output, names: &str, out_file: &Path) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "expected failure, got success: {stderr}"
+    );
+    let last = stderr.trim_end().lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("error:"),
+        "the last line is the error: {stderr}"
+    );
+    assert_eq!(
+        stderr.matches("error:").count(),
+        1,
+        "one error line: {stderr}"
+    );
+    assert!(last.contains(names), "'{last}' should name {names}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out_file.exists(), "no output may be written on failure");
+}
+
 #[test]
 fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     let dir = tempfile::tempdir().unwrap();
@@ -569,7 +592,8 @@ fn compare_bad_inputs_give_one_clear_line() {
     // A motion folder whose file has the wrong number of frames, or is unreadable.
     let motion_dir = dir.path().join("motion");
     std::fs::create_dir_all(&motion_dir).unwrap();
-    let other = example_midi(&motion_dir, 3.0);
+    // A piece three times as long: the composer rounds to whole bars, so close lengths can tie.
+    let other = example_midi(&motion_dir, 18.0);
     let gen = pianist(&[
         "generate",
         s(&other),
@@ -581,10 +605,10 @@ fn compare_bad_inputs_give_one_clear_line() {
     assert!(gen.status.success());
     let spec = format!("motion:{}", motion_dir.display());
     let out = pianist(&["compare", s(&midi), "--b", &spec, "--json", s(&json)]);
-    assert_clean_failure(&out, "frames, but its MIDI file has", &json);
+    assert_clean_failure_after_progress(&out, "frames, but its MIDI file has", &json);
     std::fs::write(motion_dir.join("example.json"), b"{").unwrap();
     let out = pianist(&["compare", s(&midi), "--b", &spec, "--json", s(&json)]);
-    assert_clean_failure(&out, "example.json", &json);
+    assert_clean_failure_after_progress(&out, "example.json", &json);
     // No such motion folder, a bad spec, a missing --b (a usage error: exit 2).
     let out = pianist(&[
         "compare",

@@ -89,8 +89,20 @@ pub struct PianistModel {
 impl PianistModel {
     /// A freshly initialized model (for training).
     pub fn new(config: ModelConfig, device: &Device) -> Self {
+        let net = config.init(device);
+        Self::with_net(net, config)
+    }
+
+    /// A freshly initialized model drawn from `seed` (for reproducible training).
+    pub fn new_seeded(config: ModelConfig, device: &Device, seed: u64) -> Self {
+        let net = config.init_seeded(device, seed);
+        Self::with_net(net, config)
+    }
+
+    /// A model of a new network with a default header.
+    fn with_net(net: PianistNet, config: ModelConfig) -> Self {
         PianistModel {
-            net: config.init(device),
+            net,
             header: ModelHeader {
                 format_version: MODEL_FORMAT_VERSION,
                 config,

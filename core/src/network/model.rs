@@ -17,6 +17,11 @@ use serde::{Deserialize, Serialize};
 use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 use crate::skeleton::POSE_VALUES;
 
+/// Burn's backends draw initial weights from one random generator per process, so a seeded
+/// initialization repeats only if no other one draws between its seed and its draws: every
+/// initialization takes this lock (tests initialize networks on parallel threads).
+static INIT_DRAWS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// The device tensors run on: burn's Flex CPU backend with the `flex` feature, else NdArray.
 pub fn default_device() -> Device {
     #[cfg(feature = "flex")]
@@ -156,6 +161,24 @@ impl ModelConfig {
 
     /// A network with freshly initialized weights.
     pub fn init(&self, device: &Device) -> PianistNet {
+        let _draws = INIT_DRAWS
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        self.init_drawing(device)
+    }
+
+    /// A network initialized from `seed`: the seed and the draws happen under one lock, so
+    /// another initialization on another thread cannot take numbers in between.
+    pub fn init_seeded(&self, device: &Device, seed: u64) -> PianistNet {
+        let _draws = INIT_DRAWS
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        device.seed(seed);
+        self.init_drawing(device)
+    }
+
+    /// The initialization itself; callers hold [`INIT_DRAWS`].
+    fn init_drawing(&self, device: &Device) -> PianistNet {
         let conv = |i, o, k: [usize; 2]| Conv2dConfig::new([i, o], k).init(device);
         let bn = |c| BatchNormConfig::new(c).with_epsilon(2e-5).init(device);
         let pool = |k: [usize; 2]| MaxPool2dConfig::new(k).with_ceil_mode(true).init();

@@ -355,10 +355,10 @@ pub fn train(
         ));
     }
     let device = default_device().autodiff();
-    device.seed(config.seed);
     let mut history = Vec::new();
     let mut epochs_done = 0;
-    let mut model = start.unwrap_or_else(|| PianistModel::new(model_config, &device));
+    let mut model =
+        start.unwrap_or_else(|| PianistModel::new_seeded(model_config, &device, config.seed));
     let resumed = match checkpoint_dir {
         Some(dir) if dir.join("state.json").exists() => {
             let text = std::fs::read_to_string(dir.join("state.json"))
