@@ -61,6 +61,8 @@ enum Coords {
 enum StyleName {
     /// Small, steady motion.
     Calm,
+    /// The fitted player: statistics of its motion match the authors' model's on ASAP.
+    Default,
     /// Large motion with lean, nods and sway.
     Expressive,
 }
@@ -69,6 +71,7 @@ impl StyleName {
     fn style(self) -> Style {
         match self {
             StyleName::Calm => Style::calm(),
+            StyleName::Default => Style::default(),
             StyleName::Expressive => Style::expressive(),
         }
     }
@@ -130,11 +133,15 @@ enum Command {
         #[arg(long, value_enum, default_value = "model")]
         generator: GeneratorKind,
         /// Player style of the procedural performer.
-        #[arg(long, value_enum, default_value = "calm")]
+        #[arg(long, value_enum, default_value = "default")]
         style: StyleName,
         /// Seed of the procedural performer.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The procedural performer's parameters from a JSON file (the fields of
+        /// `procedural::Style`; missing ones take the default's); replaces --style.
+        #[arg(long, value_name = "FILE.json")]
+        performer_params: Option<PathBuf>,
         /// Output coordinates.
         #[arg(long, value_enum, default_value = "pixels")]
         coords: Coords,
@@ -157,6 +164,13 @@ enum Command {
     /// Mean absolute error of a model on recordings, against the mean-pose baseline; with
     /// --lopo, leave-one-piece-out training and testing like the paper.
     Eval(EvalArgs),
+    /// Print the procedural performer's parameters of a style as JSON (a starting point for
+    /// --performer-params).
+    PerformerParams {
+        /// The style preset.
+        #[arg(long, value_enum, default_value = "default")]
+        style: StyleName,
+    },
     /// Generate motion for the built-in example with the embedded model.
     Demo {
         /// Directory to write the example MIDI and its motion into.
@@ -314,6 +328,15 @@ fn dedup_chain(chain: &[String]) -> String {
     out.join(": ")
 }
 
+/// The procedural performer's parameters from a JSON file.
+fn read_performer_params(path: &Path) -> Result<Style> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--performer-params {}", path.display()))?;
+    let style: Style = serde_json::from_str(&text)
+        .with_context(|| format!("--performer-params {}: not performer parameters", path.display()))?;
+    Ok(style.sanitized())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Generate {
@@ -323,6 +346,7 @@ fn run(cli: Cli) -> Result<()> {
             generator,
             style,
             seed,
+            performer_params,
             coords,
             no_smooth,
             compat_2019,
@@ -335,6 +359,10 @@ fn run(cli: Cli) -> Result<()> {
                 options.selection = TrackSelection::FirstInstrument;
             }
             let piece = load_piece(&input, &options)?;
+            let style = match &performer_params {
+                Some(path) => read_performer_params(path)?,
+                None => style.style(),
+            };
             let started = Instant::now();
             let (poses, plane) = match generator {
                 GeneratorKind::Model => {
@@ -361,7 +389,7 @@ fn run(cli: Cli) -> Result<()> {
                         &piece.performance.notes,
                         &piece.beats,
                         piece.frames.len(),
-                        &style.style(),
+                        &style,
                         seed,
                     );
                     (px.iter().map(|p| plane.to_normalized(p)).collect(), plane)
@@ -398,6 +426,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => run_train(args),
         Command::Eval(args) if args.lopo.requested() => eval_cmd::run(&args.data, &args.lopo),
         Command::Eval(args) => run_eval(args),
+        Command::PerformerParams { style } => {
+            println!("{}", serde_json::to_string_pretty(&style.style())?);
+            Ok(())
+        }
         Command::Demo { out_dir } => run_demo(&out_dir),
         Command::Bench {
             stream_steps,

@@ -7,6 +7,17 @@
 //! World frame (right-handed, metres, the frame glTF uses): `x` along the keyboard toward the
 //! treble (the player's right), `y` up, `z` from the keyboard toward the player (the player
 //! faces `-z`). The origin is on the floor under middle C's front edge.
+//!
+//! - [`keyboard`]: the 88 keys where a real piano has them;
+//! - [`camera`]: the paper's camera, whose image is the authors' image plane;
+//! - [`ik`]: two-bone arms;
+//! - [`BodyMeasures`]: the fixed bone lengths and the neutral seated pose.
+
+pub mod camera;
+pub mod ik;
+pub mod keyboard;
+
+use glam::Vec3;
 
 /// Number of joints of the 3-D body.
 pub const JOINT3_COUNT: usize = 12;
@@ -90,6 +101,100 @@ pub const JOINT3_OF_2D: [usize; crate::skeleton::JOINT_COUNT] = [
 pub struct Pose3 {
     /// Joint positions `[x, y, z]` in metres, in [`JOINT3_NAMES`] order.
     pub joints_m: [[f32; 3]; JOINT3_COUNT],
+}
+
+impl Pose3 {
+    /// Position of a joint, m.
+    pub fn joint(&self, j: usize) -> Vec3 {
+        Vec3::from_array(self.joints_m[j])
+    }
+
+    /// Length of the bone from joint `j`'s parent to `j`, m (0 for the root).
+    pub fn bone_length_m(&self, j: usize) -> f32 {
+        PARENT3[j].map_or(0.0, |p| self.joint(j).distance(self.joint(p)))
+    }
+
+    /// True when every coordinate is finite.
+    pub fn is_finite(&self) -> bool {
+        self.joints_m.iter().flatten().all(|v| v.is_finite())
+    }
+}
+
+/// The body's fixed measures: each bone as its offset from its parent in the neutral seated
+/// pose (upright trunk, head level, shoulders relaxed), m. Motion rotates these offsets and
+/// never stretches them, so bone lengths stay constant; arms are placed by IK with
+/// [`BodyMeasures::upper_arm_m`] and [`BodyMeasures::forearm_m`].
+///
+/// The defaults are an adult of average size, with the trunk, shoulder and head measures
+/// fitted together with the paper's camera (`tools/fit_camera.py`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyMeasures {
+    /// Where the pelvis (the fixed root) sits on the bench, m.
+    pub pelvis_m: Vec3,
+    /// Pelvis to spine (lumbar), m.
+    pub lumbar_m: Vec3,
+    /// Spine to neck (thorax), m.
+    pub thorax_m: Vec3,
+    /// Neck to nose (neck and head), m.
+    pub head_m: Vec3,
+    /// Neck to the right shoulder, m; the left one is its mirror image in `x`.
+    pub right_shoulder_m: Vec3,
+    /// Shoulder to elbow, m.
+    pub upper_arm_m: f32,
+    /// Elbow to wrist, m.
+    pub forearm_m: f32,
+    /// Wrist to knuckles, m.
+    pub hand_m: f32,
+}
+
+impl Default for BodyMeasures {
+    fn default() -> Self {
+        BodyMeasures {
+            pelvis_m: Vec3::new(0.0315, 0.58, 0.42),
+            lumbar_m: Vec3::new(0.0, 0.20, -0.02),
+            thorax_m: Vec3::new(0.0, 0.2657, -0.0654),
+            head_m: Vec3::new(0.0, 0.1632, -0.1391),
+            right_shoulder_m: Vec3::new(0.1544, -0.0069, 0.0),
+            upper_arm_m: 0.29,
+            forearm_m: 0.26,
+            hand_m: 0.09,
+        }
+    }
+}
+
+impl BodyMeasures {
+    /// The same body scaled by `k` about the pelvis (a smaller or larger player on the same
+    /// bench).
+    pub fn scaled(&self, k: f32) -> Self {
+        BodyMeasures {
+            pelvis_m: self.pelvis_m,
+            lumbar_m: self.lumbar_m * k,
+            thorax_m: self.thorax_m * k,
+            head_m: self.head_m * k,
+            right_shoulder_m: self.right_shoulder_m * k,
+            upper_arm_m: self.upper_arm_m * k,
+            forearm_m: self.forearm_m * k,
+            hand_m: self.hand_m * k,
+        }
+    }
+
+    /// The length of every bone (from its parent to the joint, 0 for the root), m.
+    pub fn bone_lengths_m(&self) -> [f32; JOINT3_COUNT] {
+        let mut lengths = [0.0; JOINT3_COUNT];
+        lengths[joint3::SPINE] = self.lumbar_m.length();
+        lengths[joint3::NECK] = self.thorax_m.length();
+        lengths[joint3::NOSE] = self.head_m.length();
+        for (s, e, w, h) in [
+            (joint3::RIGHT_SHOULDER, joint3::RIGHT_ELBOW, joint3::RIGHT_WRIST, joint3::RIGHT_HAND),
+            (joint3::LEFT_SHOULDER, joint3::LEFT_ELBOW, joint3::LEFT_WRIST, joint3::LEFT_HAND),
+        ] {
+            lengths[s] = self.right_shoulder_m.length();
+            lengths[e] = self.upper_arm_m;
+            lengths[w] = self.forearm_m;
+            lengths[h] = self.hand_m;
+        }
+        lengths
+    }
 }
 
 #[cfg(test)]

@@ -1,61 +1,77 @@
-//! Procedural performer: plausible upper-body pianist motion from notes and beats, without a
-//! network. It makes training data when no recordings exist, and it is a generation mode of
-//! its own, live in the plugin included: [`ProceduralPerformer::step`] runs frame by frame,
-//! causally, with whatever lookahead the caller has, on fixed-size state, and never allocates.
+//! Procedural performer: a seated 3-D pianist moved by rules from notes and beats, without a
+//! network, and seen through the paper's camera. It makes training data when no recordings
+//! exist, and it is a generation mode of its own, live in the plugin included:
+//! [`ProceduralPerformer::step`] runs frame by frame, causally, with whatever lookahead the
+//! caller has, on fixed-size state, and never allocates.
 //!
-//! Poses are in pixels on the authors' 720x480 image plane (x right, y down, camera at the
-//! player's left front), calibrated against the authors' model outputs (see the constants).
-//! In this view the player's right hand is at the image left, and the keyboard runs from the
-//! low keys at the lower right toward the high keys at the upper left.
+//! The body is [`crate::body`]'s: joints in metres on a bench before a real 88-key keyboard.
+//! Every frame gives the 3-D pose ([`Pose3`]) and its projection through the paper's camera
+//! ([`Camera::paper`]), the 2-D skeleton in pixels of the authors' 720x480 image plane (in that
+//! view the player's right hand is at the image left, and the keyboard runs from the low keys
+//! at the lower right toward the high keys at the upper left). The 2-D pose *is* the projected
+//! 3-D pose, so the two always agree.
 //!
 //! Rules, applied every 1/30 s frame:
 //!
 //! 1. **Hands.** Each key belongs to a hand ([`crate::input::hands`]: by part or by pitch with
 //!    hysteresis; live, a streaming [`HandSplitter`] assigns each onset as it arrives).
-//! 2. **Keyboard position.** A hand aims its wrist over the centre of the keys it holds,
-//!    through the pitch-to-pixel map [`wrist_over_key_px`]. When its next onset is known
-//!    (lookahead) it moves toward it ahead of time: a free hand at once, a hand still holding
-//!    keys progressively over the last [`Style::anticipation_s`].
-//! 3. **Lift and strike.** Before a known onset the wrist lifts (more for louder notes);
-//!    at the onset it strikes down with a depth scaled by velocity and [`Style::amplitude`],
-//!    rests on the keys while they are held and hovers just above them once released.
+//! 2. **Wrists on the keyboard plane.** A hand aims its wrist over the centre of the keys it
+//!    holds (`x` from [`keyboard::pitch_x_m`]), and toward the fall-board by its share of
+//!    black keys ([`Style::black_key_reach_m`]) and by how far it is from the seat
+//!    ([`Style::register_reach`]). When its next onset is known (lookahead) it moves toward it
+//!    ahead of time: a free hand at once, a hand still holding keys over the last
+//!    [`Style::anticipation_s`].
+//! 3. **Lift and strike.** Before a known onset the wrist lifts (more for louder notes); at the
+//!    onset it strikes down by velocity and [`Style::amplitude`], rests on held keys, hovers
+//!    just above released ones, lifts off the keys in a pause between phrases
+//!    ([`Style::phrase_lift_m`] after [`Style::phrase_gap_s`]).
 //! 4. **Rest.** A hand with nothing held, nothing struck for [`Style::rest_after_s`] and no
-//!    onset within the lookahead drops to its rest position in the lap; with both hands
-//!    resting the torso sits back and stops swaying.
-//! 5. **Arms.** Elbows come from two-link inverse kinematics from the shoulder to the wrist
-//!    with fixed upper-arm and forearm lengths, taking the bend seen in every frame of the
-//!    reference (the elbow on the +x side of the shoulder-wrist line: elbows out and back
-//!    from this camera). A wrist target out of reach is pulled in along the arm.
-//! 6. **Torso.** The neck and shoulders lean toward the playing hands by [`Style::lean`]
-//!    times the hands' displacement from their neutral place, and into loud, busy passages
-//!    (a running mean of onset density times velocity); each shoulder is also pulled a little
-//!    toward its own wrist and follows its strikes. The near (left) side moves more.
-//! 7. **Beat.** The body sways side to side, switching side on beats (at most every
-//!    `SWAY_MIN_FLIP_S`; on a slow timer when no beats are given), by [`Style::sway_px`].
-//! 8. **Head.** The nose follows the torso, and nods forward and down on downbeats (full
-//!    [`Style::nod_px`]), strong onsets (louder than the running mean, or big chords) and, a
-//!    little, on other beats.
+//!    onset within the lookahead drops into the lap; with both hands resting the trunk sits
+//!    back.
+//! 5. **Trunk.** The pelvis sits on the bench as the fixed root. The trunk leans sideways
+//!    ([`Style::lean_side_rad_per_m`]) and twists ([`Style::twist_rad_per_m`]) toward the
+//!    hands' centre, leans forward when the hands reach toward the fall-board and into loud,
+//!    busy passages ([`Style::lean_forward_rad`]); the lumbar spine takes a share of it, the
+//!    chest the rest.
+//! 6. **Shoulder girdle.** Each shoulder protracts toward its hand when the arm reaches
+//!    beyond its neutral distance ([`Style::girdle_follow_rad_per_m`]) and rises a little with
+//!    its wrist's lift.
+//! 7. **Head.** The neck and head follow the chest; the head turns toward the hands' centre
+//!    ([`Style::head_follow_rad_per_m`]). Nods are rare and small: a downbeat or a strong onset
+//!    brings one with probability [`Style::nod_chance`], [`Style::nod_deg`] deep.
+//! 8. **Arms.** Two-bone IK ([`crate::body::ik`]) from each shoulder to its wrist target with
+//!    fixed upper-arm and forearm lengths, elbows out and back; the hand bone points from the
+//!    wrist down to the keys. Every bone keeps its length in every frame.
 //! 9. **Dynamics.** Every target is followed by a second-order spring-damper (natural
 //!    frequency times [`Style::agility`], damping ratio times [`Style::damping`]) integrated
-//!    at a fixed 1/30 s step, so motion is smooth and slightly springy.
-//! 10. **Individuality.** A seed (ChaCha8) varies body proportions, where the player sits,
-//!     the gains of the style and slow postural drift; the same seed and input give
-//!     bit-identical output, and [`ProceduralPerformer::reset`] replays it.
+//!    at a fixed 1/30 s step, so motion is smooth and slightly springy; slow postural drift
+//!    (Ornstein-Uhlenbeck: [`Style::sway_rad`], [`Style::head_drift_rad`],
+//!    [`Style::wrist_drift_m`]) keeps a living body from ever standing still.
+//! 10. **Individuality.** A seed (ChaCha8) varies body size, where the player sits, the gains
+//!     of the style and the drift; the same seed and input give bit-identical output, and
+//!     [`ProceduralPerformer::reset`] replays it.
 //!
-//! The sustain pedal moves no joint of the upper body and is ignored.
+//! The sustain pedal moves no joint of the upper body and is ignored. The parameters are a
+//! serde struct ([`Style`]); `pianist generate --performer-params FILE.json` loads one, and
+//! `tools/fit_performer.py` fits a few of them to statistics of the authors' model's motion.
 
 use std::f32::consts::TAU;
 
+use glam::{Mat3, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::body::camera::Camera;
+use crate::body::ik::two_bone_ik;
+use crate::body::keyboard::{self, KEY_TOP_Y_M};
+use crate::body::{joint3, BodyMeasures, Pose3};
 use crate::input::frames::{FrameInput, KeySet};
 use crate::input::hands::{assign_hands, handed_frames, Hand, HandSplitter, HandedFrame};
 use crate::input::metric::{Beat, MetricClass};
 use crate::input::midi::Note;
 use crate::input::time::FPS;
-use crate::skeleton::{joint, Pose, JOINT_COUNT};
+use crate::skeleton::{Pose, JOINT_COUNT};
 
 /// Fixed time step of the dynamics: one video frame.
 pub const FRAME_DT_S: f32 = (1.0 / FPS) as f32;
@@ -74,7 +90,8 @@ pub const CANVAS_HEIGHT_PX: f32 = 480.0;
 
 /// Mean pose of the authors' model over their four example pieces, the average of the
 /// per-piece means of `reference/{Bach_FrenchSuite_1, Beethoven_No31_Op110_Ch1,
-/// Mozart_K545_Ch2, song_wo_words}/pixels_eval.npy`, frames 30..n-30, OpenPose order.
+/// Mozart_K545_Ch2, song_wo_words}/pixels_eval.npy`, frames 30..n-30, OpenPose order. The
+/// paper's camera and the body's neutral measures were fitted to it (`tools/fit_camera.py`).
 pub const REFERENCE_MEAN_POSE_PX: [[f32; 2]; JOINT_COUNT] = [
     [318.75, 131.10],
     [384.28, 195.48],
@@ -86,84 +103,62 @@ pub const REFERENCE_MEAN_POSE_PX: [[f32; 2]; JOINT_COUNT] = [
     [313.38, 390.03],
 ];
 
-/// Neutral pose of the head and torso relative to [`REFERENCE_MEAN_POSE_PX`]. Nods, strikes
-/// and leaning into loud passages all push one way, so the neutral pose sits this far from
-/// the reference mean for the mean of [`perform`] over the four pieces to come out on it
-/// (tuned by the calibration test; arm joints unused).
-const NEUTRAL_CORRECTION_PX: [[f32; 2]; JOINT_COUNT] = [
-    [1.4, -9.8],
-    [-0.7, -3.4],
-    [-0.3, -2.6],
-    [0.0, 0.0],
-    [0.0, 0.0],
-    [-1.6, -4.1],
-    [0.0, 0.0],
-    [0.0, 0.0],
-];
-
-/// Upper-arm and forearm lengths `[upper, fore]` per hand `[left, right]`: the mean 2D limb
-/// lengths in the same reference frames (left 164/158/167/158 and 126/123/127/121 px, right
-/// 113/110/117/111 and 81/86/79/75 px). The left arm is nearer the camera, hence longer.
-pub const ARM_LENGTHS_PX: [[f32; 2]; 2] = [[163.2, 124.4], [113.0, 80.3]];
-
-/// Image displacement per semitone along the keyboard: higher keys lie to the image left
-/// and farther up. Regressing each reference wrist's x and y on the highest (right wrist)
-/// and lowest (left wrist) key around the frame gives -2.4..-3.3 px in x and -0.6..-1.6 px
-/// in y per semitone; a regression on such noisy key extremes underestimates the slope, and
-/// the top of that range reproduces the reference wrist spreads.
-pub const KEY_STEP_PX: [f32; 2] = [-3.3, -1.5];
-
 /// Pitch each hand `[left, right]` is over at its neutral wrist position: the mean pitch of
 /// each hand's notes by [`assign_hands`] over the four reference pieces (left
 /// 54.8/57.9/59.9/59.3, right 71.7/75.6/73.3/66.0).
 const NEUTRAL_PITCH: [f32; 2] = [58.0, 71.7];
 
-/// Wrist position `[left, right]` over [`NEUTRAL_PITCH`]: the reference mean wrists plus a
-/// correction, tuned so that [`perform`] on the four reference pieces reproduces
-/// [`REFERENCE_MEAN_POSE_PX`] on average despite the lopsided lift, strike and rest.
-const NEUTRAL_WRIST_PX: [[f32; 2]; 2] = [[305.4, 386.0], [241.8, 354.3]];
+/// Height of the wrist above the white keys' top when the fingers rest on the keys, m
+/// (fitted with the camera).
+const WRIST_ABOVE_KEYS_M: f32 = 0.0786;
 
-/// Rest position of each wrist `[left, right]` relative to its neutral position: hands
-/// dropped toward the lap, nearer the body. The reference has no rest (its model output in
-/// long silences is meaningless), so this is placed by hand, within reach of the arms.
-const REST_OFFSET_PX: [[f32; 2]; 2] = [[30.0, 18.0], [25.0, 12.0]];
+/// `z` of the wrist over white keys, m: about over the keys' front edge (fitted with the
+/// camera).
+const WRIST_Z_M: f32 = -0.0036;
 
-/// How much of the torso displacement (lean and sway) each joint takes: the head more than
-/// the neck, the near (left) shoulder more than the far one, as in the reference, where the
-/// left shoulder follows the hands about 1.5 times as much as the right.
-const TORSO_GAIN: [f32; JOINT_COUNT] = [1.3, 1.0, 0.75, 0.0, 0.0, 1.25, 0.0, 0.0];
+/// Nearest and farthest `z` a wrist goes to, m: not behind the keys' front by more than a
+/// hand, not past the fall-board.
+const WRIST_Z_RANGE_M: [f32; 2] = [keyboard::FALLBOARD_Z_M + 0.03, 0.06];
 
-/// Vertical lean per horizontal lean: the reference neck follows the hands' x by 0.3..0.8
-/// and their y by about 0.25.
-const LEAN_Y_RATIO: f32 = 0.6;
-/// Share of its own wrist's displacement that pulls each shoulder.
-const SHOULDER_PULL: f32 = 0.1;
-/// Torso displacement when both hands rest: sitting back, away from the keyboard.
-const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
-/// Torso displacement per unit of playing intensity: leaning into loud, busy passages,
-/// toward the keyboard (image left and down), at the default lean.
-const INTENSITY_LEAN_PX: [f32; 2] = [-10.0, 5.0];
+/// Where each resting wrist `[left, right]` lies relative to the pelvis: on the thighs, m.
+const REST_WRIST_FROM_PELVIS_M: [[f32; 3]; 2] = [[-0.13, 0.08, -0.22], [0.13, 0.08, -0.22]];
+
+/// Elbow pole directions `[left, right]`: out, down and back, so both elbows bend the way
+/// every frame of the authors' model shows.
+const ELBOW_POLE: [[f32; 3]; 2] = [[-0.534, -0.5, 0.832], [0.534, -0.5, 0.832]];
+
+/// Where the knuckles aim relative to the wrist's keyboard point: a little above the keys,
+/// 8 cm in, m (the hand bone points there, keeping its length).
+const HAND_AIM_M: [f32; 2] = [0.015, -0.08];
+
+/// Share of the trunk's rotation the lumbar spine takes (the chest takes all of it).
+const LUMBAR_SHARE: f32 = 0.4;
+
+/// Forward lean per m the hands' mean reaches toward the fall-board beyond neutral, rad/m.
+const REACH_LEAN_RAD_PER_M: f32 = 1.2;
+/// Trunk lean when both hands rest (sitting back), rad.
+const REST_SIT_BACK_RAD: f32 = -0.08;
 /// Intensity 1 is this many onsets per second at full velocity.
 const INTENSITY_ONSETS_PER_S: f32 = 8.0;
 /// Time constant of the intensity's running mean, s.
 const INTENSITY_TIME_S: f32 = 1.0;
 /// Highest intensity that still leans further.
 const INTENSITY_MAX: f32 = 2.0;
-/// Share of its wrist's lift and strike that each shoulder follows.
-const SHOULDER_LIFT_SHARE: f32 = 0.3;
-/// Direction of a nod: forward (toward the keyboard, image left) and down.
-const NOD_DIR: [f32; 2] = [-0.3, 0.954];
-/// Extra head turn toward the playing hands, per px of their displacement.
-const HEAD_LOOK: f32 = 0.15;
+/// Time constant of a hand's running share of black keys, s.
+const BLACK_SHARE_TIME_S: f32 = 0.6;
+/// Shoulder elevation per m of its wrist's lift, rad/m.
+const GIRDLE_LIFT_RAD_PER_M: f32 = 1.5;
+/// Head pitch (down) per rad of trunk forward lean: the head keeps looking at the keys.
+const HEAD_COUNTER_PITCH: f32 = -0.5;
 
-/// Strike depth at full velocity and amplitude 1, px down.
-const STRIKE_DEPTH_PX: f32 = 9.0;
-/// Lift before an onset at full velocity and amplitude 1, px up.
-const LIFT_HEIGHT_PX: f32 = 10.0;
-/// Hover height of a hand over keys it has released, px.
-const HOVER_PX: f32 = 3.0;
-/// Depth a hand rests at on keys it holds, px.
-const KEY_CONTACT_PX: f32 = 1.5;
+/// Strike depth at full velocity and amplitude 1, m down.
+const STRIKE_DEPTH_M: f32 = 0.012;
+/// Lift before an onset at full velocity and amplitude 1, m up.
+const LIFT_HEIGHT_M: f32 = 0.02;
+/// Hover height of a hand over keys it has released, m.
+const HOVER_M: f32 = 0.006;
+/// Depth a hand rests at on keys it holds, m.
+const KEY_CONTACT_M: f32 = 0.002;
 /// Frames the strike target is held after an onset.
 const PRESS_FRAMES: u8 = 2;
 /// Share of the anticipation time over which the wrist lifts before a known onset.
@@ -174,30 +169,21 @@ const WRIST_HZ: f32 = 3.0;
 const WRIST_ZETA: f32 = 0.85;
 const LIFT_HZ: f32 = 6.0;
 const LIFT_ZETA: f32 = 0.45;
-const TORSO_HZ: f32 = 0.7;
-const TORSO_ZETA: f32 = 1.0;
-const SWAY_HZ: f32 = 0.9;
-const SWAY_ZETA: f32 = 0.8;
+const TRUNK_HZ: f32 = 0.8;
+const TRUNK_ZETA: f32 = 1.0;
+const GIRDLE_HZ: f32 = 1.5;
+const GIRDLE_ZETA: f32 = 0.9;
+const HEAD_HZ: f32 = 1.2;
+const HEAD_ZETA: f32 = 0.9;
 const NOD_HZ: f32 = 1.8;
-const NOD_ZETA: f32 = 0.5;
+const NOD_ZETA: f32 = 0.6;
 /// Integration substeps per frame, so stiff springs stay stable at 1/30 s.
 const SUBSTEPS: usize = 4;
 
-/// Shortest time between two sway flips, s: fast beats flip every other beat or so.
-const SWAY_MIN_FLIP_S: f32 = 0.55;
-/// Without beats for this long the sway runs on its own timer, s.
-const SWAY_NO_BEAT_S: f32 = 3.0;
-/// Period of the sway timer without beats, s (one flip per period).
-const SWAY_TIMER_S: f32 = 1.2;
-/// Strength of a sway flip on a downbeat and on another beat.
-const SWAY_STRENGTH: [f32; 2] = [1.0, 0.75];
-
-/// Nod strength on a downbeat, a strong onset and another beat.
-const NOD_STRENGTH: [f32; 3] = [1.0, 0.7, 0.5];
 /// Frames a nod target is held.
-const NOD_HOLD_FRAMES: u8 = 7;
+const NOD_HOLD_FRAMES: u8 = 6;
 /// Shortest time between two nods, s.
-const NOD_MIN_GAP_S: f32 = 0.3;
+const NOD_MIN_GAP_S: f32 = 1.0;
 /// An onset this much louder than the running mean velocity is strong.
 const STRONG_ONSET_MARGIN: f32 = 12.0;
 /// Onsets in one frame that make a strong chord (when not softer than the mean).
@@ -205,63 +191,71 @@ const STRONG_CHORD_NOTES: usize = 3;
 /// Rate of the running mean of onset velocities, per onset frame.
 const VELOCITY_MEAN_RATE: f32 = 0.1;
 
-/// Slow postural drift (Ornstein-Uhlenbeck): standard deviation px and time constant s,
-/// for the head, the torso and each wrist.
-const DRIFT: [(f32, f32); 3] = [(6.0, 1.2), (4.0, 2.0), (2.0, 0.5)];
+/// Time constants of the postural drift (trunk, head, wrists), s.
+const DRIFT_TIME_S: [f32; 3] = [2.0, 1.2, 0.5];
 
-/// Seeded variation: body proportions (share), where the player sits (px), where the
-/// keyboard is relative to the player (px), style gains (share), spring frequencies (share).
+/// Seeded variation: body size (share), where the player sits (m, `x` and `z`), style gains
+/// (share), spring frequencies (share).
 const VARY_SCALE: f32 = 0.03;
-const VARY_SEAT_PX: [f32; 2] = [4.0, 3.0];
-const VARY_KEYBOARD_PX: [f32; 2] = [5.0, 3.0];
+const VARY_SEAT_M: [f32; 2] = [0.02, 0.02];
 const VARY_GAIN: f32 = 0.12;
 const VARY_FREQ: f32 = 0.08;
 
-/// Joints of each arm `[left, right]`: shoulder, elbow, wrist.
-const ARM_JOINTS: [[usize; 3]; 2] = [
-    [joint::LEFT_SHOULDER, joint::LEFT_ELBOW, joint::LEFT_WRIST],
-    [
-        joint::RIGHT_SHOULDER,
-        joint::RIGHT_ELBOW,
-        joint::RIGHT_WRIST,
-    ],
-];
+/// Black keys as a [`KeySet`] mask.
+const BLACK_KEYS: u128 = {
+    let mut mask = 0u128;
+    let mut p = 0;
+    while p < 128 {
+        if matches!(p % 12, 1 | 3 | 6 | 8 | 10) {
+            mask |= 1 << p;
+        }
+        p += 1;
+    }
+    mask
+};
 
-/// The keyboard line under a (fractional) pitch, px: midway between where the two wrists
-/// would be over that pitch (the far, right hand appears higher and farther left than the
-/// near hand on the same key).
-pub fn keyboard_point_px(pitch: f32) -> [f32; 2] {
-    scale(
-        add(
-            wrist_over_key_px(Hand::Left, pitch),
-            wrist_over_key_px(Hand::Right, pitch),
-        ),
-        0.5,
-    )
-}
-
-/// Where a hand's wrist is when the hand is centred over a pitch, px (before the seeded
-/// variation of a performer): [`KEY_STEP_PX`] per semitone from its neutral position.
-pub fn wrist_over_key_px(hand: Hand, pitch: f32) -> [f32; 2] {
-    let h = hand.index();
-    add(
-        NEUTRAL_WRIST_PX[h],
-        scale(KEY_STEP_PX, pitch - NEUTRAL_PITCH[h]),
-    )
-}
-
-/// How a performer moves: the parameters that make distinct players.
+/// How a performer moves: the named parameters that make distinct players, in the units
+/// their names give. `pianist generate --performer-params FILE.json` reads one (missing
+/// fields take the default's); `tools/fit_performer.py` fits a few to statistics of the
+/// authors' model's motion.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Style {
-    /// Scale of the wrist lift before onsets and the strike depth (1 = calibrated).
+    /// Scale of the wrist lift before onsets and of the strike depth (1 = a 2 cm lift and a
+    /// 1.2 cm strike at full velocity).
     pub amplitude: f32,
-    /// Torso lean toward the hands: px of neck displacement per px of hand displacement.
-    pub lean: f32,
-    /// Head nod on a downbeat, px.
-    pub nod_px: f32,
-    /// Side-to-side sway with the beat, px each way.
-    pub sway_px: f32,
+    /// How high a hand lifts off the keys in a pause between its phrases, m.
+    pub phrase_lift_m: f32,
+    /// Pause in a hand's playing after which it lifts off the keys, s.
+    pub phrase_gap_s: f32,
+    /// How far toward the fall-board a wrist goes when its hand plays only black keys, m.
+    pub black_key_reach_m: f32,
+    /// How far toward the fall-board a wrist goes per m its hand is from the seat's centre
+    /// (negative: toward the body), m/m.
+    pub register_reach: f32,
+    /// Sideways lean of the trunk toward the hands' centre, rad per m the centre is from its
+    /// neutral place.
+    pub lean_side_rad_per_m: f32,
+    /// Twist of the chest toward the hands' centre, rad per m.
+    pub twist_rad_per_m: f32,
+    /// Forward lean into loud, busy passages, rad at intensity 1 (8 full-velocity onsets a
+    /// second).
+    pub lean_forward_rad: f32,
+    /// Shoulder protraction toward its hand, rad per m the arm reaches beyond its neutral
+    /// distance.
+    pub girdle_follow_rad_per_m: f32,
+    /// Head turn toward the hands' centre, rad per m.
+    pub head_follow_rad_per_m: f32,
+    /// Depth of a nod, degrees.
+    pub nod_deg: f32,
+    /// Chance that a downbeat or a strong onset brings a nod (at most one a second).
+    pub nod_chance: f32,
+    /// Standard deviation of the trunk's slow postural sway, rad.
+    pub sway_rad: f32,
+    /// Standard deviation of the head's drift, rad.
+    pub head_drift_rad: f32,
+    /// Standard deviation of each wrist's drift, m.
+    pub wrist_drift_m: f32,
     /// Multiplier of every spring's natural frequency: higher is quicker, more agile motion.
     pub agility: f32,
     /// Multiplier of every spring's damping ratio: lower is bouncier.
@@ -273,14 +267,25 @@ pub struct Style {
 }
 
 impl Default for Style {
-    /// A moderate player: the calibrated middle between [`Style::calm`] and
+    /// A moderate player, the calibrated middle between [`Style::calm`] and
     /// [`Style::expressive`].
     fn default() -> Self {
         Style {
             amplitude: 1.0,
-            lean: 0.65,
-            nod_px: 30.0,
-            sway_px: 12.0,
+            phrase_lift_m: 0.03,
+            phrase_gap_s: 0.4,
+            black_key_reach_m: 0.05,
+            register_reach: 0.05,
+            lean_side_rad_per_m: 0.35,
+            twist_rad_per_m: 0.45,
+            lean_forward_rad: 0.07,
+            girdle_follow_rad_per_m: 1.5,
+            head_follow_rad_per_m: 0.8,
+            nod_deg: 4.0,
+            nod_chance: 0.15,
+            sway_rad: 0.03,
+            head_drift_rad: 0.05,
+            wrist_drift_m: 0.006,
             agility: 1.0,
             damping: 1.0,
             anticipation_s: 0.25,
@@ -293,32 +298,46 @@ impl Style {
     /// Names of the presets, as [`Style::preset`] takes them.
     pub const PRESET_NAMES: [&'static str; 3] = ["calm", "default", "expressive"];
 
-    /// A quiet, economical player: small strikes, little lean, nod and sway, soft springs.
+    /// The style with every gain of motion (lift, lean, twist, girdle, head, nod, drift)
+    /// scaled by `k`, the timing kept.
+    pub fn with_motion_scaled(&self, k: f32) -> Self {
+        Style {
+            amplitude: self.amplitude * k,
+            phrase_lift_m: self.phrase_lift_m * k,
+            black_key_reach_m: self.black_key_reach_m * k,
+            lean_side_rad_per_m: self.lean_side_rad_per_m * k,
+            twist_rad_per_m: self.twist_rad_per_m * k,
+            lean_forward_rad: self.lean_forward_rad * k,
+            girdle_follow_rad_per_m: self.girdle_follow_rad_per_m * k,
+            head_follow_rad_per_m: self.head_follow_rad_per_m * k,
+            nod_deg: self.nod_deg * k,
+            sway_rad: self.sway_rad * k,
+            head_drift_rad: self.head_drift_rad * k,
+            wrist_drift_m: self.wrist_drift_m * k,
+            ..*self
+        }
+    }
+
+    /// A quiet, economical player: the default's motion at 65 %, soft and slow springs.
     pub fn calm() -> Self {
         Style {
-            amplitude: 0.65,
-            lean: 0.4,
-            nod_px: 13.0,
-            sway_px: 6.0,
             agility: 0.8,
             damping: 1.25,
             anticipation_s: 0.3,
             rest_after_s: 2.0,
+            ..Self::default().with_motion_scaled(0.65)
         }
     }
 
-    /// A demonstrative player: big strikes, strong lean, deep nods, wide sway, quick and
-    /// bouncy springs.
+    /// A demonstrative player: the default's motion at 135 %, quick and bouncy springs.
     pub fn expressive() -> Self {
         Style {
-            amplitude: 1.4,
-            lean: 0.85,
-            nod_px: 36.0,
-            sway_px: 17.0,
-            agility: 1.25,
-            damping: 0.75,
+            agility: 1.2,
+            damping: 0.8,
             anticipation_s: 0.2,
             rest_after_s: 1.2,
+            nod_chance: 0.3,
+            ..Self::default().with_motion_scaled(1.35)
         }
     }
 
@@ -332,8 +351,9 @@ impl Style {
         }
     }
 
-    /// The style with every parameter clamped to a range the dynamics stay stable in (a
-    /// non-finite value takes the default's), so host-automated values cannot break poses.
+    /// The style with every parameter clamped to a range the body and the dynamics stay
+    /// sane in (a non-finite value takes the default's), so host-automated or hand-written
+    /// values cannot break poses.
     pub fn sanitized(&self) -> Self {
         let d = Style::default();
         let fix = |v: f32, default: f32, lo: f32, hi: f32| {
@@ -345,9 +365,30 @@ impl Style {
         };
         Style {
             amplitude: fix(self.amplitude, d.amplitude, 0.0, 3.0),
-            lean: fix(self.lean, d.lean, 0.0, 1.5),
-            nod_px: fix(self.nod_px, d.nod_px, 0.0, 60.0),
-            sway_px: fix(self.sway_px, d.sway_px, 0.0, 40.0),
+            phrase_lift_m: fix(self.phrase_lift_m, d.phrase_lift_m, 0.0, 0.15),
+            phrase_gap_s: fix(self.phrase_gap_s, d.phrase_gap_s, 0.05, 10.0),
+            black_key_reach_m: fix(self.black_key_reach_m, d.black_key_reach_m, 0.0, 0.1),
+            register_reach: fix(self.register_reach, d.register_reach, -0.5, 0.5),
+            lean_side_rad_per_m: fix(self.lean_side_rad_per_m, d.lean_side_rad_per_m, 0.0, 1.5),
+            twist_rad_per_m: fix(self.twist_rad_per_m, d.twist_rad_per_m, 0.0, 2.0),
+            lean_forward_rad: fix(self.lean_forward_rad, d.lean_forward_rad, 0.0, 0.3),
+            girdle_follow_rad_per_m: fix(
+                self.girdle_follow_rad_per_m,
+                d.girdle_follow_rad_per_m,
+                0.0,
+                5.0,
+            ),
+            head_follow_rad_per_m: fix(
+                self.head_follow_rad_per_m,
+                d.head_follow_rad_per_m,
+                0.0,
+                3.0,
+            ),
+            nod_deg: fix(self.nod_deg, d.nod_deg, 0.0, 20.0),
+            nod_chance: fix(self.nod_chance, d.nod_chance, 0.0, 1.0),
+            sway_rad: fix(self.sway_rad, d.sway_rad, 0.0, 0.2),
+            head_drift_rad: fix(self.head_drift_rad, d.head_drift_rad, 0.0, 0.3),
+            wrist_drift_m: fix(self.wrist_drift_m, d.wrist_drift_m, 0.0, 0.05),
             agility: fix(self.agility, d.agility, 0.25, 2.5),
             damping: fix(self.damping, d.damping, 0.2, 3.0),
             anticipation_s: fix(self.anticipation_s, d.anticipation_s, 0.0, 1.0),
@@ -356,22 +397,22 @@ impl Style {
     }
 }
 
-/// A second-order spring-damper on a 2D point.
+/// A second-order spring-damper on an `N`-dimensional point.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Spring {
+struct Spring<const N: usize> {
     /// Current position.
-    pos: [f32; 2],
+    pos: [f32; N],
     /// Current velocity per second.
-    vel: [f32; 2],
+    vel: [f32; N],
 }
 
-impl Spring {
-    fn at(pos: [f32; 2]) -> Self {
-        Spring { pos, vel: [0.0; 2] }
+impl<const N: usize> Spring<N> {
+    fn at(pos: [f32; N]) -> Self {
+        Spring { pos, vel: [0.0; N] }
     }
 
     /// One frame toward `target` (semi-implicit Euler in [`SUBSTEPS`] substeps).
-    fn step(&mut self, target: [f32; 2], freq_hz: f32, zeta: f32) {
+    fn step(&mut self, target: [f32; N], freq_hz: f32, zeta: f32) {
         let w = TAU * freq_hz;
         let h = FRAME_DT_S / SUBSTEPS as f32;
         for _ in 0..SUBSTEPS {
@@ -386,64 +427,122 @@ impl Spring {
 
 /// What a performer's seed fixed: its body, seat and personal gains.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Body {
-    /// Neutral (playing, upright) pose of the torso and head joints; arms unused.
-    neutral_px: [[f32; 2]; JOINT_COUNT],
-    /// Arm lengths `[upper, fore]` per hand.
-    arm_px: [[f32; 2]; 2],
-    /// Shift of every keyboard position, px.
-    keyboard_shift_px: [f32; 2],
-    /// Neutral wrist position per hand (over its reference pitch), px.
-    neutral_wrist_px: [[f32; 2]; 2],
-    /// Rest wrist position per hand, px.
-    rest_wrist_px: [[f32; 2]; 2],
-    /// Multipliers of the style's lean, nod and sway.
+struct Seat {
+    /// Bone measures, the pelvis on the bench included.
+    body: BodyMeasures,
+    /// Neutral wrist keyboard point `[x, z]` per hand `[left, right]`, m.
+    neutral_wrist_m: [[f32; 2]; 2],
+    /// Neutral shoulder-to-wrist distance per hand, m.
+    neutral_reach_m: [f32; 2],
+    /// Multipliers of the style's trunk, head and nod gains.
     gain: [f32; 3],
     /// Multiplier of the spring frequencies.
     freq: f32,
 }
 
-impl Body {
+impl Seat {
     fn new(rng: &mut ChaCha8Rng) -> Self {
         let mut u = || rng.random_range(-1.0f32..=1.0);
-        let body_scale = 1.0 + VARY_SCALE * u();
-        let seat = [VARY_SEAT_PX[0] * u(), VARY_SEAT_PX[1] * u()];
-        let keyboard_shift_px = [VARY_KEYBOARD_PX[0] * u(), VARY_KEYBOARD_PX[1] * u()];
+        let mut body = BodyMeasures::default().scaled(1.0 + VARY_SCALE * u());
+        body.pelvis_m.x += VARY_SEAT_M[0] * u();
+        body.pelvis_m.z += VARY_SEAT_M[1] * u();
         let gain = [
             1.0 + VARY_GAIN * u(),
             1.0 + VARY_GAIN * u(),
             1.0 + VARY_GAIN * u(),
         ];
         let freq = 1.0 + VARY_FREQ * u();
-        let neck = REFERENCE_MEAN_POSE_PX[joint::NECK];
-        let mut neutral_px = REFERENCE_MEAN_POSE_PX;
-        for (xy, correction) in neutral_px.iter_mut().zip(NEUTRAL_CORRECTION_PX) {
-            for c in 0..2 {
-                xy[c] = neck[c] + (xy[c] + correction[c] - neck[c]) * body_scale + seat[c];
-            }
-        }
-        let mut arm_px = ARM_LENGTHS_PX;
-        for lengths in arm_px.iter_mut() {
-            for l in lengths.iter_mut() {
-                *l *= body_scale;
-            }
-        }
-        let mut neutral_wrist_px = [[0.0; 2]; 2];
-        let mut rest_wrist_px = [[0.0; 2]; 2];
-        for h in 0..2 {
-            for c in 0..2 {
-                neutral_wrist_px[h][c] = NEUTRAL_WRIST_PX[h][c] + keyboard_shift_px[c] + seat[c];
-                rest_wrist_px[h][c] = NEUTRAL_WRIST_PX[h][c] + REST_OFFSET_PX[h][c] + seat[c];
-            }
-        }
-        Body {
-            neutral_px,
-            arm_px,
-            keyboard_shift_px: add(keyboard_shift_px, seat),
-            neutral_wrist_px,
-            rest_wrist_px,
+        let mut seat = Seat {
+            body,
+            neutral_wrist_m: [[0.0; 2]; 2],
+            neutral_reach_m: [0.0; 2],
             gain,
             freq,
+        };
+        let neutral = Trunk::default().place(&body);
+        for h in 0..2 {
+            let x = keyboard::pitch_x_m(NEUTRAL_PITCH[h]);
+            let z = seat.wrist_z_m(x, 0.0, &Style::default());
+            seat.neutral_wrist_m[h] = [x, z];
+            let wrist = Vec3::new(x, KEY_TOP_Y_M + WRIST_ABOVE_KEYS_M, z);
+            seat.neutral_reach_m[h] = wrist.distance(neutral.shoulders[h]);
+        }
+        seat
+    }
+
+    /// A wrist's keyboard-plane `z` at `x` with a share of black keys, m.
+    fn wrist_z_m(&self, x_m: f32, black_share: f32, style: &Style) -> f32 {
+        let from_seat = (x_m - self.body.pelvis_m.x).abs();
+        (WRIST_Z_M - style.register_reach * from_seat - style.black_key_reach_m * black_share)
+            .clamp(WRIST_Z_RANGE_M[0], WRIST_Z_RANGE_M[1])
+    }
+
+    /// Where a resting wrist lies, m.
+    fn rest_wrist_m(&self, h: usize) -> Vec3 {
+        self.body.pelvis_m + Vec3::from_array(REST_WRIST_FROM_PELVIS_M[h])
+    }
+}
+
+/// The trunk's and head's angles, rad: what places the spine, neck, shoulders and nose.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Trunk {
+    /// Sideways lean, positive toward the treble (`+x`).
+    side: f32,
+    /// Forward lean, positive toward the keyboard (`-z`).
+    forward: f32,
+    /// Twist, positive turning the chest's front toward the treble.
+    twist: f32,
+    /// Shoulder protraction `[left, right]`, positive forward.
+    protraction: [f32; 2],
+    /// Shoulder elevation `[left, right]`, positive up.
+    elevation: [f32; 2],
+    /// Head turn toward the treble, added to the chest's.
+    head_turn: f32,
+    /// Head pitch, positive down (a nod), added to the chest's.
+    head_down: f32,
+}
+
+/// The trunk's joints placed from the pelvis.
+struct TrunkJoints {
+    spine: Vec3,
+    neck: Vec3,
+    nose: Vec3,
+    /// `[left, right]`.
+    shoulders: [Vec3; 2],
+}
+
+/// Rotation of a lean `side` (top toward `+x`), `forward` (top toward `-z`) and `twist`
+/// (front toward `+x`), rad.
+fn lean_rotation(side: f32, forward: f32, twist: f32) -> Mat3 {
+    Mat3::from_rotation_y(-twist) * Mat3::from_rotation_z(-side) * Mat3::from_rotation_x(-forward)
+}
+
+impl Trunk {
+    fn place(&self, body: &BodyMeasures) -> TrunkJoints {
+        let lumbar = lean_rotation(
+            LUMBAR_SHARE * self.side,
+            LUMBAR_SHARE * self.forward,
+            LUMBAR_SHARE * self.twist,
+        );
+        let chest = lean_rotation(self.side, self.forward, self.twist);
+        let spine = body.pelvis_m + lumbar * body.lumbar_m;
+        let neck = spine + chest * body.thorax_m;
+        let head = chest * lean_rotation(0.0, self.head_down, self.head_turn);
+        let nose = neck + head * body.head_m;
+        let right = body.right_shoulder_m;
+        let left = Vec3::new(-right.x, right.y, right.z);
+        // Protraction turns a shoulder forward about the neck's vertical axis, elevation
+        // raises it: the right one (+x) by positive angles, the left one mirrored.
+        let girdle = |offset: Vec3, sign: f32, h: usize| {
+            Mat3::from_rotation_y(sign * self.protraction[h])
+                * Mat3::from_rotation_z(sign * self.elevation[h])
+                * offset
+        };
+        TrunkJoints {
+            spine,
+            neck,
+            nose,
+            shoulders: [neck + chest * girdle(left, -1.0, 0), neck + chest * girdle(right, 1.0, 1)],
         }
     }
 }
@@ -453,18 +552,20 @@ impl Body {
 struct HandState {
     /// Pitch the hand is over or heading to (kept while idle).
     pitch: f32,
+    /// Running share of black keys among the keys it holds.
+    black_share: f32,
     /// Frames since the hand last held or struck a key.
     idle_frames: u32,
     /// True while the hand is at (or going to) rest.
     resting: bool,
-    /// Wrist position over the keyboard (or at rest), without lift.
-    wrist: Spring,
-    /// Lift and strike offset of the wrist (image y; negative = up).
-    lift: Spring,
+    /// Wrist position `[x, y, z]` (keyboard point and height, or at rest), without lift, m.
+    wrist: Spring<3>,
+    /// Lift and strike offset of the wrist (up positive), m.
+    lift: Spring<1>,
     /// Frames left holding the strike.
     press_frames: u8,
-    /// Depth of the current strike, px.
-    press_depth_px: f32,
+    /// Depth of the current strike, m.
+    press_depth_m: f32,
 }
 
 /// What one hand does in the current frame.
@@ -491,7 +592,17 @@ struct NextOnset {
     velocity: u8,
 }
 
-/// A streaming procedural pianist: one [`Pose`] per frame from the frame's keys and beats.
+/// One frame of the performer: the 3-D body and its 2-D projection.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Performed {
+    /// The 3-D body, m.
+    pub body: Pose3,
+    /// Its projection through the paper's camera, px on the authors' image plane.
+    pub pixels: Pose,
+}
+
+/// A streaming procedural pianist: one [`Performed`] frame (3-D body and 2-D pixels) per video
+/// frame from the frame's keys and beats.
 ///
 /// Fixed-size state; [`ProceduralPerformer::step`] and [`ProceduralPerformer::step_handed`]
 /// never allocate, so it runs on a plugin worker thread.
@@ -501,32 +612,29 @@ pub struct ProceduralPerformer {
     style: Style,
     /// The seed, kept for [`ProceduralPerformer::reset`].
     seed: u64,
-    /// Source of the per-frame variation (postural drift, nod depths).
+    /// Source of the per-frame variation (postural drift, nods).
     rng: ChaCha8Rng,
     /// Body, seat and gains the seed fixed.
-    body: Body,
+    seat: Seat,
+    /// The camera the 2-D pose is seen through.
+    camera: Camera,
     /// Frames stepped since creation or reset.
     frame_index: u64,
     /// Live hand assignment of [`ProceduralPerformer::step`].
     splitter: HandSplitter,
     /// Per hand `[left, right]`.
     hands: [HandState; 2],
-    /// Torso lean displacement.
-    torso: Spring,
-    /// Beat sway displacement.
-    sway: Spring,
-    /// Side of the sway target (+1 / -1).
-    sway_side: f32,
-    /// Strength of the current sway side.
-    sway_strength: f32,
-    /// Frames since the last sway flip.
-    frames_since_flip: u32,
-    /// Frames since the last beat of the metric input.
-    frames_since_beat: u32,
-    /// Head nod displacement along [`NOD_DIR`] (in `pos[0]`).
-    nod: Spring,
-    /// Current nod target, px.
-    nod_target_px: f32,
+    /// Trunk lean `[side, forward, twist]`, rad.
+    trunk: Spring<3>,
+    /// Shoulder girdle `[left protraction, left elevation, right protraction, right
+    /// elevation]`, rad.
+    girdle: Spring<4>,
+    /// Head `[turn, down]`, rad.
+    head: Spring<2>,
+    /// Nod angle, rad.
+    nod: Spring<1>,
+    /// Current nod target, rad.
+    nod_target_rad: f32,
     /// Frames left holding the nod target.
     nod_hold: u8,
     /// Frames since the last nod.
@@ -535,46 +643,45 @@ pub struct ProceduralPerformer {
     velocity_mean: f32,
     /// Running mean of onset density times velocity (1 = [`INTENSITY_ONSETS_PER_S`] loud).
     intensity: f32,
-    /// Postural drift: head, torso, left wrist, right wrist.
-    drift: [[f32; 2]; 4],
+    /// Postural drift, unit variance: trunk `[side, forward, twist]`, head `[turn, down]`,
+    /// left wrist `[x, y, z]`, right wrist `[x, y, z]`.
+    drift: [f32; 11],
 }
 
 impl ProceduralPerformer {
     /// A performer with a style and a seed; it starts with both hands at rest.
     pub fn new(style: Style, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let body = Body::new(&mut rng);
-        let sway_side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+        let seat = Seat::new(&mut rng);
         let hand = |h: usize| HandState {
             pitch: NEUTRAL_PITCH[h],
+            black_share: 0.0,
             idle_frames: u32::MAX / 2,
             resting: true,
-            wrist: Spring::at(body.rest_wrist_px[h]),
-            lift: Spring::at([0.0; 2]),
+            wrist: Spring::at(seat.rest_wrist_m(h).to_array()),
+            lift: Spring::at([0.0]),
             press_frames: 0,
-            press_depth_px: 0.0,
+            press_depth_m: 0.0,
         };
         ProceduralPerformer {
             style: style.sanitized(),
             seed,
             rng,
-            body,
+            seat,
+            camera: Camera::paper(),
             frame_index: 0,
             splitter: HandSplitter::new(),
             hands: [hand(0), hand(1)],
-            torso: Spring::at(REST_SIT_BACK_PX),
-            sway: Spring::at([0.0; 2]),
-            sway_side,
-            sway_strength: 0.0,
-            frames_since_flip: 0,
-            frames_since_beat: u32::MAX / 2,
-            nod: Spring::at([0.0; 2]),
-            nod_target_px: 0.0,
+            trunk: Spring::at([0.0, REST_SIT_BACK_RAD, 0.0]),
+            girdle: Spring::at([0.0; 4]),
+            head: Spring::at([0.0; 2]),
+            nod: Spring::at([0.0]),
+            nod_target_rad: 0.0,
             nod_hold: 0,
             frames_since_nod: u32::MAX / 2,
             velocity_mean: 64.0,
             intensity: 0.0,
-            drift: [[0.0; 2]; 4],
+            drift: [0.0; 11],
         }
     }
 
@@ -594,20 +701,31 @@ impl ProceduralPerformer {
         self.style = style.sanitized();
     }
 
-    /// This performer's arm lengths `[upper, fore]` for a hand, px.
-    pub fn arm_lengths_px(&self, hand: Hand) -> [f32; 2] {
-        self.body.arm_px[hand.index()]
+    /// This performer's body measures (what its seed made of [`BodyMeasures::default`]).
+    pub fn body_measures(&self) -> BodyMeasures {
+        self.seat.body
     }
 
-    /// This performer's rest position of a wrist, px.
-    pub fn rest_wrist_px(&self, hand: Hand) -> [f32; 2] {
-        self.body.rest_wrist_px[hand.index()]
+    /// The camera the 2-D poses are projected through.
+    pub fn camera(&self) -> Camera {
+        self.camera
+    }
+
+    /// Where a resting wrist lies, m.
+    pub fn rest_wrist_m(&self, hand: Hand) -> Vec3 {
+        self.seat.rest_wrist_m(hand.index())
     }
 
     /// One live frame: hands come from the built-in streaming [`HandSplitter`]. `upcoming`
     /// holds the known future frames in order (empty when playing live without lookahead);
-    /// at most [`MAX_LOOKAHEAD_FRAMES`] are looked at. Does not allocate.
+    /// at most [`MAX_LOOKAHEAD_FRAMES`] are looked at. Returns the 2-D pose in pixels; see
+    /// [`ProceduralPerformer::step_both`] for the 3-D body too. Does not allocate.
     pub fn step(&mut self, frame: &FrameInput, upcoming: &[FrameInput]) -> Pose {
+        self.step_both(frame, upcoming).pixels
+    }
+
+    /// [`ProceduralPerformer::step`] with the 3-D body as well. Does not allocate.
+    pub fn step_both(&mut self, frame: &FrameInput, upcoming: &[FrameInput]) -> Performed {
         let time_s = self.frame_index as f64 / FPS;
         let left = self.splitter.assign_frame(time_s, frame);
         let now = hands_now(frame, left);
@@ -627,6 +745,11 @@ impl ProceduralPerformer {
     /// One frame with the hands already known (e.g. from [`assign_hands`] over the whole
     /// file); otherwise as [`ProceduralPerformer::step`]. Does not allocate.
     pub fn step_handed(&mut self, frame: &HandedFrame, upcoming: &[HandedFrame]) -> Pose {
+        self.step_handed_both(frame, upcoming).pixels
+    }
+
+    /// [`ProceduralPerformer::step_handed`] with the 3-D body as well. Does not allocate.
+    pub fn step_handed_both(&mut self, frame: &HandedFrame, upcoming: &[HandedFrame]) -> Performed {
         let now = hands_now(&frame.frame, frame.left_keys);
         let mut next = [None; 2];
         for (k, future) in upcoming.iter().take(MAX_LOOKAHEAD_FRAMES).enumerate() {
@@ -644,12 +767,13 @@ impl ProceduralPerformer {
         now: [HandNow; 2],
         next: [Option<NextOnset>; 2],
         metric: MetricClass,
-    ) -> Pose {
+    ) -> Performed {
         self.frame_index += 1;
         let style = self.style;
-        let body = self.body;
-        let freq = style.agility * body.freq;
+        let seat = self.seat;
+        let freq = style.agility * seat.freq;
         let zeta = style.damping;
+        let contact_y = KEY_TOP_Y_M + WRIST_ABOVE_KEYS_M;
 
         // Hands: keyboard target, rest, lift and strike.
         for (h, hand) in self.hands.iter_mut().enumerate() {
@@ -662,6 +786,8 @@ impl ProceduralPerformer {
             };
             if let Some((lo, hi)) = key_range(now.keys) {
                 hand.pitch = 0.5 * (lo as f32 + hi as f32);
+                let black = (now.keys.0 & BLACK_KEYS).count_ones() as f32 / now.keys.len() as f32;
+                hand.black_share += (black - hand.black_share) * (FRAME_DT_S / BLACK_SHARE_TIME_S);
             }
             let next_in_s = next[h].map(|n| n.frames_ahead as f32 * FRAME_DT_S);
             if let (Some(n), Some(t)) = (next[h], next_in_s) {
@@ -672,108 +798,114 @@ impl ProceduralPerformer {
                 };
                 hand.pitch += share * (n.pitch - hand.pitch);
             }
-            hand.resting = !active
-                && next[h].is_none()
-                && hand.idle_frames as f32 * FRAME_DT_S >= style.rest_after_s;
+            let idle_s = hand.idle_frames as f32 * FRAME_DT_S;
+            hand.resting = !active && next[h].is_none() && idle_s >= style.rest_after_s;
             if now.onsets > 0 {
                 hand.press_frames = PRESS_FRAMES;
-                hand.press_depth_px =
-                    STRIKE_DEPTH_PX * style.amplitude * (0.25 + 0.75 * now.velocity as f32 / 127.0);
+                hand.press_depth_m =
+                    STRIKE_DEPTH_M * style.amplitude * (0.25 + 0.75 * now.velocity as f32 / 127.0);
             }
             let lift_window_s = LIFT_SHARE * style.anticipation_s;
-            let lift_y = if hand.resting {
+            let lift_m = if hand.resting {
                 0.0
             } else if hand.press_frames > 0 {
                 hand.press_frames -= 1;
-                hand.press_depth_px
+                -hand.press_depth_m
             } else if let Some(n) =
                 next[h].filter(|_| next_in_s.is_some_and(|t| t <= lift_window_s))
             {
-                -LIFT_HEIGHT_PX * style.amplitude * (0.35 + 0.65 * n.velocity as f32 / 127.0)
+                LIFT_HEIGHT_M * style.amplitude * (0.35 + 0.65 * n.velocity as f32 / 127.0)
             } else if active {
-                KEY_CONTACT_PX * style.amplitude
+                -KEY_CONTACT_M * style.amplitude
+            } else if idle_s >= style.phrase_gap_s && next_in_s.is_none_or(|t| t > lift_window_s) {
+                style.phrase_lift_m
             } else {
-                -HOVER_PX * style.amplitude
+                HOVER_M * style.amplitude
             };
             let target = if hand.resting {
-                body.rest_wrist_px[h]
+                seat.rest_wrist_m(h)
             } else {
-                add(
-                    wrist_over_key_px(Hand::BOTH[h], hand.pitch),
-                    body.keyboard_shift_px,
-                )
+                let x = keyboard::pitch_x_m(hand.pitch);
+                Vec3::new(x, contact_y, seat.wrist_z_m(x, hand.black_share, &style))
             };
-            hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
-            hand.lift
-                .step([0.0, lift_y], LIFT_HZ * freq, LIFT_ZETA * zeta);
+            hand.wrist
+                .step(target.to_array(), WRIST_HZ * freq, WRIST_ZETA * zeta);
+            hand.lift.step([lift_m], LIFT_HZ * freq, LIFT_ZETA * zeta);
         }
-        let playing = self.hands.iter().any(|h| !h.resting);
+        let playing = self.hands.iter().filter(|h| !h.resting).count();
 
-        // Torso lean toward the playing hands; sitting back when both rest.
-        let mut hand_offset = [0.0f32; 2];
-        let mut playing_hands = 0.0;
+        // Postural drift: unit-variance Ornstein-Uhlenbeck processes.
+        for (k, d) in self.drift.iter_mut().enumerate() {
+            let tau_s = DRIFT_TIME_S[match k {
+                0..=2 => 0,
+                3..=4 => 1,
+                _ => 2,
+            }];
+            let decay = FRAME_DT_S / tau_s;
+            let kick = (2.0 * decay).sqrt() * 3f32.sqrt();
+            *d += -*d * decay + kick * self.rng.random_range(-1.0f32..=1.0);
+        }
+
+        // Trunk: lean and twist toward the playing hands, forward into reach and intensity.
+        let mut centre = [0.0f32; 2];
+        let mut neutral = [0.0f32; 2];
         for (h, hand) in self.hands.iter().enumerate() {
             if !hand.resting {
-                hand_offset = add(hand_offset, sub(hand.wrist.pos, body.neutral_wrist_px[h]));
-                playing_hands += 1.0;
+                centre[0] += hand.wrist.pos[0];
+                centre[1] += hand.wrist.pos[2];
+                neutral[0] += seat.neutral_wrist_m[h][0];
+                neutral[1] += seat.neutral_wrist_m[h][1];
             }
         }
-        if playing_hands > 0.0 {
-            hand_offset = scale(hand_offset, 1.0 / playing_hands);
-        }
-        let lean = style.lean * body.gain[0];
+        let (dx, dz) = if playing > 0 {
+            let n = playing as f32;
+            ((centre[0] - neutral[0]) / n, (centre[1] - neutral[1]) / n)
+        } else {
+            (0.0, 0.0)
+        };
         let loudness = now[0].loudness + now[1].loudness;
         self.intensity += (loudness * FPS as f32 / INTENSITY_ONSETS_PER_S - self.intensity)
             * (FRAME_DT_S / INTENSITY_TIME_S);
-        let lean_into = self.intensity.min(INTENSITY_MAX) * lean / Style::default().lean;
-        let resting_share = (2.0 - playing_hands) / 2.0;
-        let torso_target = [
-            lean * hand_offset[0]
-                + lean_into * INTENSITY_LEAN_PX[0]
-                + resting_share * REST_SIT_BACK_PX[0],
-            LEAN_Y_RATIO * lean * hand_offset[1]
-                + lean_into * INTENSITY_LEAN_PX[1]
-                + resting_share * REST_SIT_BACK_PX[1],
+        let trunk_gain = seat.gain[0];
+        let resting_share = (2 - playing) as f32 / 2.0;
+        let trunk_target = [
+            trunk_gain * style.lean_side_rad_per_m * dx,
+            trunk_gain
+                * (REACH_LEAN_RAD_PER_M * (-dz).max(0.0)
+                    + style.lean_forward_rad * self.intensity.min(INTENSITY_MAX))
+                + resting_share * REST_SIT_BACK_RAD,
+            trunk_gain * style.twist_rad_per_m * dx,
         ];
-        self.torso
-            .step(torso_target, TORSO_HZ * freq, TORSO_ZETA * zeta);
+        self.trunk
+            .step(trunk_target, TRUNK_HZ * freq, TRUNK_ZETA * zeta);
 
-        // Sway with the beat.
-        let is_beat = metric != MetricClass::NoBeat;
-        self.frames_since_beat = if is_beat {
-            0
-        } else {
-            self.frames_since_beat.saturating_add(1)
-        };
-        self.frames_since_flip = self.frames_since_flip.saturating_add(1);
-        let since_flip_s = self.frames_since_flip as f32 * FRAME_DT_S;
-        let beatless = self.frames_since_beat as f32 * FRAME_DT_S > SWAY_NO_BEAT_S;
-        let flip_strength = if !playing {
-            None
-        } else if is_beat && since_flip_s >= SWAY_MIN_FLIP_S {
-            Some(SWAY_STRENGTH[(metric != MetricClass::Downbeat) as usize])
-        } else if beatless && since_flip_s >= SWAY_TIMER_S {
-            Some(SWAY_STRENGTH[1])
-        } else {
-            None
-        };
-        if let Some(strength) = flip_strength {
-            self.sway_side = -self.sway_side;
-            self.sway_strength = strength;
-            self.frames_since_flip = 0;
+        // Shoulder girdle: protraction toward a reaching hand, elevation with its lift.
+        let upright = Trunk {
+            side: self.trunk.pos[0],
+            forward: self.trunk.pos[1],
+            twist: self.trunk.pos[2],
+            ..Trunk::default()
         }
-        let sway_target = if playing {
-            [
-                self.sway_side * self.sway_strength * style.sway_px * body.gain[2],
-                0.0,
-            ]
-        } else {
-            [0.0; 2]
-        };
-        self.sway
-            .step(sway_target, SWAY_HZ * freq, SWAY_ZETA * zeta);
+        .place(&seat.body);
+        let mut girdle_target = [0.0f32; 4];
+        for (h, hand) in self.hands.iter().enumerate() {
+            let wrist = Vec3::from_array(hand.wrist.pos);
+            let beyond = wrist.distance(upright.shoulders[h]) - seat.neutral_reach_m[h];
+            girdle_target[2 * h] = style.girdle_follow_rad_per_m * beyond.max(0.0);
+            girdle_target[2 * h + 1] = GIRDLE_LIFT_RAD_PER_M * hand.lift.pos[0].max(0.0);
+        }
+        self.girdle
+            .step(girdle_target, GIRDLE_HZ * freq, GIRDLE_ZETA * zeta);
 
-        // Nods on downbeats, strong onsets and (a little) beats.
+        // Head: toward the hands' centre, keeping the eyes on the keys as the trunk leans.
+        let head_target = [
+            seat.gain[1] * style.head_follow_rad_per_m * dx,
+            HEAD_COUNTER_PITCH * self.trunk.pos[1],
+        ];
+        self.head
+            .step(head_target, HEAD_HZ * freq, HEAD_ZETA * zeta);
+
+        // Nods: rare and small, on downbeats and strong onsets.
         let onsets = now[0].onsets + now[1].onsets;
         let velocity = now[0].velocity.max(now[1].velocity) as f32;
         let strong = onsets > 0
@@ -783,79 +915,86 @@ impl ProceduralPerformer {
             self.velocity_mean += VELOCITY_MEAN_RATE * (velocity - self.velocity_mean);
         }
         self.frames_since_nod = self.frames_since_nod.saturating_add(1);
-        let nod_strength = if !playing {
-            0.0
-        } else if metric == MetricClass::Downbeat {
-            NOD_STRENGTH[0]
-        } else if strong {
-            NOD_STRENGTH[1]
-        } else if is_beat {
-            NOD_STRENGTH[2]
-        } else {
-            0.0
-        };
-        let nod_variation = self.rng.random_range(0.8f32..=1.2);
-        if nod_strength > 0.0 && self.frames_since_nod as f32 * FRAME_DT_S >= NOD_MIN_GAP_S {
-            self.nod_target_px = nod_strength * style.nod_px * body.gain[1] * nod_variation;
+        let cue = playing > 0 && (metric == MetricClass::Downbeat || strong);
+        let draw: f32 = self.rng.random();
+        let depth_variation = self.rng.random_range(0.7f32..=1.3);
+        if cue
+            && draw < style.nod_chance
+            && self.frames_since_nod as f32 * FRAME_DT_S >= NOD_MIN_GAP_S
+        {
+            self.nod_target_rad = style.nod_deg.to_radians() * seat.gain[2] * depth_variation;
             self.nod_hold = NOD_HOLD_FRAMES;
             self.frames_since_nod = 0;
         }
         let nod_target = if self.nod_hold > 0 {
             self.nod_hold -= 1;
-            self.nod_target_px
+            self.nod_target_rad
         } else {
             0.0
         };
-        self.nod
-            .step([nod_target, 0.0], NOD_HZ * freq, NOD_ZETA * zeta);
+        self.nod.step([nod_target], NOD_HZ * freq, NOD_ZETA * zeta);
 
-        // Postural drift.
-        for (d, &(sigma_px, tau_s)) in self
-            .drift
-            .iter_mut()
-            .zip(&[DRIFT[0], DRIFT[1], DRIFT[2], DRIFT[2]])
-        {
-            let decay = FRAME_DT_S / tau_s;
-            let kick = sigma_px * (2.0 * decay).sqrt() * 3f32.sqrt();
-            for v in d.iter_mut() {
-                *v += -*v * decay + kick * self.rng.random_range(-1.0f32..=1.0);
-            }
-        }
-
-        // Compose the pose.
-        let body_shift = add(add(self.torso.pos, self.sway.pos), self.drift[1]);
-        let mut joints = [[0.0f32; 2]; JOINT_COUNT];
-        for j in [
-            joint::NECK,
-            joint::LEFT_SHOULDER,
-            joint::RIGHT_SHOULDER,
-            joint::NOSE,
-        ] {
-            joints[j] = add(body.neutral_px[j], scale(body_shift, TORSO_GAIN[j]));
-        }
-        let nod = self.nod.pos[0];
-        joints[joint::NOSE] = add(
-            joints[joint::NOSE],
-            add(
-                add(scale(NOD_DIR, nod), self.drift[0]),
-                scale(hand_offset, HEAD_LOOK),
-            ),
-        );
+        // Compose the body.
+        let d = self.drift;
+        let trunk = Trunk {
+            side: self.trunk.pos[0] + style.sway_rad * d[0],
+            forward: self.trunk.pos[1] + 0.5 * style.sway_rad * d[1],
+            twist: self.trunk.pos[2] + style.sway_rad * d[2],
+            protraction: [self.girdle.pos[0], self.girdle.pos[2]],
+            elevation: [self.girdle.pos[1], self.girdle.pos[3]],
+            head_turn: self.head.pos[0] + style.head_drift_rad * d[3],
+            head_down: self.head.pos[1] + self.nod.pos[0] + style.head_drift_rad * d[4],
+        };
+        let placed = trunk.place(&seat.body);
+        let mut body = Pose3::default();
+        let mut set = |j: usize, p: Vec3| body.joints_m[j] = p.to_array();
+        set(joint3::PELVIS, seat.body.pelvis_m);
+        set(joint3::SPINE, placed.spine);
+        set(joint3::NECK, placed.neck);
+        set(joint3::NOSE, placed.nose);
+        const ARMS: [[usize; 4]; 2] = [
+            [
+                joint3::LEFT_SHOULDER,
+                joint3::LEFT_ELBOW,
+                joint3::LEFT_WRIST,
+                joint3::LEFT_HAND,
+            ],
+            [
+                joint3::RIGHT_SHOULDER,
+                joint3::RIGHT_ELBOW,
+                joint3::RIGHT_WRIST,
+                joint3::RIGHT_HAND,
+            ],
+        ];
         for (h, hand) in self.hands.iter().enumerate() {
-            let [s, e, w] = ARM_JOINTS[h];
-            let pull = sub(hand.wrist.pos, body.neutral_wrist_px[h]);
-            joints[s] = add(joints[s], scale(pull, SHOULDER_PULL));
-            joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];
-            let wrist_target = add(add(hand.wrist.pos, hand.lift.pos), self.drift[2 + h]);
-            let (elbow, wrist) = two_link_ik(joints[s], wrist_target, body.arm_px[h]);
-            joints[e] = elbow;
-            joints[w] = wrist;
+            let [s, e, w, k] = ARMS[h];
+            let shoulder = placed.shoulders[h];
+            let drift = Vec3::new(d[5 + 3 * h], 0.5 * d[6 + 3 * h], d[7 + 3 * h]);
+            let target = Vec3::from_array(hand.wrist.pos)
+                + Vec3::new(0.0, hand.lift.pos[0], 0.0)
+                + drift * style.wrist_drift_m;
+            let (elbow, wrist) = two_bone_ik(
+                shoulder,
+                target,
+                [seat.body.upper_arm_m, seat.body.forearm_m],
+                Vec3::from_array(ELBOW_POLE[h]),
+            );
+            // The knuckles aim down at the keys in front of the wrist (at rest: forward).
+            let aim = Vec3::new(
+                wrist.x,
+                (KEY_TOP_Y_M + HAND_AIM_M[0]).min(wrist.y - 0.02),
+                wrist.z + HAND_AIM_M[1],
+            );
+            let dir = (aim - wrist).try_normalize().unwrap_or(Vec3::NEG_Z);
+            set(s, shoulder);
+            set(e, elbow);
+            set(w, wrist);
+            set(k, wrist + dir * seat.body.hand_m);
         }
-        for xy in joints.iter_mut() {
-            xy[0] = finite_or(xy[0], CANVAS_WIDTH_PX / 2.0).clamp(0.0, CANVAS_WIDTH_PX - 1.0);
-            xy[1] = finite_or(xy[1], CANVAS_HEIGHT_PX / 2.0).clamp(0.0, CANVAS_HEIGHT_PX - 1.0);
+        Performed {
+            pixels: self.camera.project_pose(&body),
+            body,
         }
-        Pose { joints }
     }
 }
 
@@ -910,56 +1049,28 @@ fn key_range(keys: KeySet) -> Option<(u8, u8)> {
     ))
 }
 
-/// Elbow and (reachable) wrist of a two-link arm from `shoulder` toward `wrist_target` with
-/// lengths `[upper, fore]`, bending with the elbow on the +x side of the shoulder-wrist line
-/// (negative cross product of shoulder->wrist and shoulder->elbow, image coordinates), as
-/// every frame of the reference does for both arms.
-fn two_link_ik(
-    shoulder: [f32; 2],
-    wrist_target: [f32; 2],
-    [upper, fore]: [f32; 2],
-) -> ([f32; 2], [f32; 2]) {
-    let to = sub(wrist_target, shoulder);
-    let d = (to[0] * to[0] + to[1] * to[1]).sqrt();
-    let dir = if d > 1e-3 {
-        scale(to, 1.0 / d)
-    } else {
-        [0.0, 1.0]
-    };
-    let d = d.clamp((upper - fore).abs() * 1.001 + 1e-3, (upper + fore) * 0.999);
-    let wrist = add(shoulder, scale(dir, d));
-    let cos_a = ((upper * upper + d * d - fore * fore) / (2.0 * upper * d)).clamp(-1.0, 1.0);
-    let sin_a = (1.0 - cos_a * cos_a).max(0.0).sqrt();
-    // `dir` rotated by -a: cross(dir, rotated) = -sin a < 0.
-    let rotated = [
-        dir[0] * cos_a + dir[1] * sin_a,
-        -dir[0] * sin_a + dir[1] * cos_a,
-    ];
-    (add(shoulder, scale(rotated, upper)), wrist)
+/// A whole piece offline, 3-D body and 2-D pixels: hands from [`assign_hands`] over the file,
+/// beats from `beats`, [`PERFORM_LOOKAHEAD_FRAMES`] of lookahead; `frame_count` frames from
+/// time 0.
+pub fn perform_both(
+    notes: &[Note],
+    beats: &[Beat],
+    frame_count: usize,
+    style: &Style,
+    seed: u64,
+) -> Vec<Performed> {
+    let hands = assign_hands(notes);
+    let frames = handed_frames(notes, &hands, beats, frame_count);
+    let mut performer = ProceduralPerformer::new(*style, seed);
+    (0..frame_count)
+        .map(|f| {
+            let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frame_count);
+            performer.step_handed_both(&frames[f], &frames[f + 1..end])
+        })
+        .collect()
 }
 
-fn add(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
-    [a[0] + b[0], a[1] + b[1]]
-}
-
-fn sub(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
-    [a[0] - b[0], a[1] - b[1]]
-}
-
-fn scale(a: [f32; 2], k: f32) -> [f32; 2] {
-    [a[0] * k, a[1] * k]
-}
-
-fn finite_or(v: f32, fallback: f32) -> f32 {
-    if v.is_finite() {
-        v
-    } else {
-        fallback
-    }
-}
-
-/// A whole piece offline: hands from [`assign_hands`] over the file, beats from `beats`,
-/// [`PERFORM_LOOKAHEAD_FRAMES`] of lookahead; `frame_count` poses from time 0.
+/// A whole piece offline as 2-D poses in pixels ([`perform_both`] without the 3-D body).
 pub fn perform(
     notes: &[Note],
     beats: &[Beat],
@@ -967,21 +1078,32 @@ pub fn perform(
     style: &Style,
     seed: u64,
 ) -> Vec<Pose> {
-    let hands = assign_hands(notes);
-    let frames = handed_frames(notes, &hands, beats, frame_count);
-    let mut performer = ProceduralPerformer::new(*style, seed);
-    (0..frame_count)
-        .map(|f| {
-            let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frame_count);
-            performer.step_handed(&frames[f], &frames[f + 1..end])
-        })
+    perform_both(notes, beats, frame_count, style, seed)
+        .into_iter()
+        .map(|p| p.pixels)
+        .collect()
+}
+
+/// A whole piece offline as 3-D bodies ([`perform_both`] without the projection).
+pub fn perform_3d(
+    notes: &[Note],
+    beats: &[Beat],
+    frame_count: usize,
+    style: &Style,
+    seed: u64,
+) -> Vec<Pose3> {
+    perform_both(notes, beats, frame_count, style, seed)
+        .into_iter()
+        .map(|p| p.body)
         .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::body::{JOINT3_COUNT, PARENT3};
     use crate::input::metric::beats_constant;
+    use crate::skeleton::joint;
 
     fn note(onset_s: f64, offset_s: f64, pitch: u8, velocity: u8) -> Note {
         Note {
@@ -1010,7 +1132,7 @@ mod tests {
                 notes.push(note(
                     t,
                     t + 0.45,
-                    67 + [0, 4, 7, 12, 7, 4][(i / 2 % 6) as usize],
+                    67 + [0, 4, 7, 12, 7, 4, 13, 18][(i / 2 % 8) as usize],
                     70,
                 ));
             }
@@ -1029,11 +1151,11 @@ mod tests {
     #[test]
     fn same_seed_same_poses_other_seed_other_poses() {
         let (notes, beats, frames) = little_piece(8.0);
-        let a = perform(&notes, &beats, frames, &Style::default(), 7);
-        let b = perform(&notes, &beats, frames, &Style::default(), 7);
+        let a = perform_both(&notes, &beats, frames, &Style::default(), 7);
+        let b = perform_both(&notes, &beats, frames, &Style::default(), 7);
         let c = perform(&notes, &beats, frames, &Style::default(), 8);
         assert_eq!(a, b, "same seed must be bit-identical");
-        let differing = a.iter().zip(&c).filter(|(p, q)| p != q).count();
+        let differing = a.iter().zip(&c).filter(|(p, q)| p.pixels != **q).count();
         assert!(
             differing > frames * 9 / 10,
             "seeds 7 and 8 differ in only {differing} frames"
@@ -1041,179 +1163,151 @@ mod tests {
         // Reset replays the same seed exactly, live path included.
         let all = crate::input::frames::frames_from_notes(&notes, &beats, frames);
         let mut live = ProceduralPerformer::new(Style::expressive(), 3);
-        let first: Vec<Pose> = all.iter().map(|f| live.step(f, &[])).collect();
+        let first: Vec<Performed> = all.iter().map(|f| live.step_both(f, &[])).collect();
         live.reset();
-        let again: Vec<Pose> = all.iter().map(|f| live.step(f, &[])).collect();
+        let again: Vec<Performed> = all.iter().map(|f| live.step_both(f, &[])).collect();
         assert_eq!(first, again);
     }
 
     #[test]
-    fn arm_lengths_stay_fixed() {
-        let (notes, beats, frames) = little_piece(10.0);
+    fn bone_lengths_stay_fixed_over_a_piece() {
+        let (notes, beats, frames) = little_piece(12.0);
         for (style, seed) in [
             (Style::default(), 1),
             (Style::expressive(), 2),
             (Style::calm(), 3),
         ] {
-            let performer = ProceduralPerformer::new(style, seed);
-            let poses = perform(&notes, &beats, frames, &style, seed);
-            for hand in Hand::BOTH {
-                let [upper, fore] = performer.arm_lengths_px(hand);
-                let [s, e, w] = ARM_JOINTS[hand.index()];
-                for (f, p) in poses.iter().enumerate() {
-                    let (u, l) = (
-                        dist(p.joints[s], p.joints[e]),
-                        dist(p.joints[e], p.joints[w]),
-                    );
+            let lengths = ProceduralPerformer::new(style, seed)
+                .body_measures()
+                .bone_lengths_m();
+            let bodies = perform_3d(&notes, &beats, frames, &style, seed);
+            for (f, body) in bodies.iter().enumerate() {
+                assert!(body.is_finite());
+                for j in 0..JOINT3_COUNT {
+                    let l = body.bone_length_m(j);
                     assert!(
-                        (u - upper).abs() < 0.05 && (l - fore).abs() < 0.05,
-                        "{hand:?} frame {f}: {u} {l}"
+                        (l - lengths[j]).abs() < 1e-4,
+                        "seed {seed} frame {f} {}: {l} m vs {} m",
+                        crate::body::JOINT3_NAMES[j],
+                        lengths[j]
                     );
+                }
+                assert_eq!(body.joints_m[joint3::PELVIS], bodies[0].joints_m[joint3::PELVIS]);
+            }
+            // And the body did move: its parts are not frozen.
+            let moved = |j: usize| {
+                bodies[60..]
+                    .iter()
+                    .map(|b| b.joint(j).distance(bodies[60].joint(j)))
+                    .fold(0.0, f32::max)
+            };
+            for j in [joint3::NECK, joint3::NOSE, joint3::LEFT_SHOULDER, joint3::RIGHT_WRIST] {
+                assert!(moved(j) > 0.01, "{}", crate::body::JOINT3_NAMES[j]);
+            }
+        }
+        assert!(PARENT3[joint3::PELVIS].is_none());
+    }
+
+    #[test]
+    fn the_2d_pose_is_the_projected_3d_body_and_on_the_canvas() {
+        let (notes, beats, frames) = little_piece(10.0);
+        let camera = Camera::paper();
+        for style in [Style::calm(), Style::expressive()] {
+            for performed in perform_both(&notes, &beats, frames, &style, 5) {
+                let projected = camera.project_pose(&performed.body);
+                for (a, b) in performed.pixels.joints.iter().zip(projected.joints) {
+                    assert!(dist(*a, b) <= 0.5, "{a:?} vs {b:?}");
+                    assert!((0.0..CANVAS_WIDTH_PX).contains(&a[0]));
+                    assert!((0.0..CANVAS_HEIGHT_PX).contains(&a[1]));
                 }
             }
         }
     }
 
-    #[test]
-    fn ik_reaches_and_bends_the_reference_way() {
-        let shoulder = [327.0, 192.0];
-        let target = [250.0, 350.0];
-        let (elbow, wrist) = two_link_ik(shoulder, target, [113.0, 80.3]);
-        assert!(dist(wrist, target) < 1e-3, "reachable target is reached");
-        let (u, v) = (sub(wrist, shoulder), sub(elbow, shoulder));
-        assert!(u[0] * v[1] - u[1] * v[0] < 0.0, "elbow on the +x side");
-        let (_, wrist) = two_link_ik(shoulder, [0.0, 479.0], [113.0, 80.3]);
-        assert!(
-            (dist(wrist, shoulder) - 193.3 * 0.999).abs() < 0.01,
-            "out of reach: pulled in"
-        );
-    }
-
-    /// Holds one note per hand for `hold_s`, returns the mean wrist over the last half second.
-    fn held_wrists(left_pitch: u8, right_pitch: u8, hold_s: f64) -> [[f32; 2]; 2] {
-        let notes = [
-            note(0.2, 0.2 + hold_s, left_pitch, 80),
-            note(0.2, 0.2 + hold_s, right_pitch, 80),
-        ];
+    /// Holds one chord per hand for `hold_s`; the mean 3-D wrists and 2-D wrists over the last
+    /// half second.
+    fn held_wrists(left: &[u8], right: &[u8], hold_s: f64) -> ([Vec3; 2], [[f32; 2]; 2]) {
+        let notes: Vec<Note> = left
+            .iter()
+            .chain(right)
+            .map(|&p| note(0.2, 0.2 + hold_s, p, 80))
+            .collect();
         let frames = ((0.2 + hold_s) * FPS) as usize;
-        let poses = perform(&notes, &[], frames, &Style::calm(), 5);
-        let tail = &poses[frames - 15..];
-        let mean = |j: usize| {
-            let n = tail.len() as f32;
+        let style = Style {
+            wrist_drift_m: 0.0,
+            sway_rad: 0.0,
+            head_drift_rad: 0.0,
+            ..Style::calm()
+        };
+        let performed = perform_both(&notes, &[], frames, &style, 5);
+        let tail = &performed[frames - 15..];
+        let n = tail.len() as f32;
+        let mean3 = |j: usize| tail.iter().map(|p| p.body.joint(j)).sum::<Vec3>() / n;
+        let mean2 = |j: usize| {
             [
-                tail.iter().map(|p| p.joints[j][0]).sum::<f32>() / n,
-                tail.iter().map(|p| p.joints[j][1]).sum::<f32>() / n,
+                tail.iter().map(|p| p.pixels.joints[j][0]).sum::<f32>() / n,
+                tail.iter().map(|p| p.pixels.joints[j][1]).sum::<f32>() / n,
             ]
         };
-        [mean(joint::LEFT_WRIST), mean(joint::RIGHT_WRIST)]
+        (
+            [mean3(joint3::LEFT_WRIST), mean3(joint3::RIGHT_WRIST)],
+            [mean2(joint::LEFT_WRIST), mean2(joint::RIGHT_WRIST)],
+        )
     }
 
     #[test]
-    fn wrists_go_to_their_notes() {
-        // Low notes lie to the image right (larger x) and lower; high notes left and higher.
-        let low = held_wrists(36, 60, 2.0);
-        let high = held_wrists(55, 84, 2.0);
-        assert!(
-            low[0][0] > high[0][0] + 40.0,
-            "left wrist: 36 at x {} vs 55 at x {}",
-            low[0][0],
-            high[0][0]
-        );
-        assert!(
-            low[1][0] > high[1][0] + 40.0,
-            "right wrist: 60 at x {} vs 84 at x {}",
-            low[1][0],
-            high[1][0]
-        );
-        assert!(low[0][1] > high[0][1] && low[1][1] > high[1][1]);
-        // Each wrist sits near the mapped key position.
-        for (w, hand, pitch) in [(low[0], Hand::Left, 36.0), (high[1], Hand::Right, 84.0)] {
+    fn wrists_go_over_their_keys() {
+        let (low3, low2) = held_wrists(&[36], &[60], 2.0);
+        let (high3, high2) = held_wrists(&[55], &[84], 2.0);
+        // Over the keys in 3-D.
+        for (w, pitch) in [(low3[0], 36), (low3[1], 60), (high3[0], 55), (high3[1], 84)] {
             assert!(
-                dist(w, wrist_over_key_px(hand, pitch)) < 25.0,
-                "{hand:?} at {w:?}"
+                (w.x - keyboard::key_centre_x_m(pitch)).abs() < 0.02,
+                "{pitch}: wrist x {} vs key {}",
+                w.x,
+                keyboard::key_centre_x_m(pitch)
             );
         }
-        // The right hand is to the image left of the left hand.
-        assert!(low[1][0] < low[0][0]);
+        // In the image, high notes lie to the left and higher.
+        assert!(low2[0][0] > high2[0][0] + 40.0 && low2[1][0] > high2[1][0] + 40.0);
+        assert!(low2[0][1] > high2[0][1] && low2[1][1] > high2[1][1]);
+        assert!(low2[1][0] < low2[0][0], "the right hand is to the image left");
     }
 
     #[test]
-    fn idle_hands_go_to_rest_and_come_back_before_the_next_note() {
-        let notes = [
-            note(0.5, 1.0, 45, 80),
-            note(0.5, 1.0, 72, 80),
-            note(6.0, 6.5, 72, 80),
-        ];
-        let frames = 7 * 30;
-        let poses = perform(&notes, &[], frames, &Style::default(), 11);
-        let performer = ProceduralPerformer::new(Style::default(), 11);
-        let rest = [
-            performer.rest_wrist_px(Hand::Left),
-            performer.rest_wrist_px(Hand::Right),
-        ];
-        // Playing at 1.0 s: away from rest.
-        assert!(dist(poses[28].joints[joint::RIGHT_WRIST], rest[1]) > 30.0);
-        // Silence from 1.0 s: at rest well after 1.5 s (drift only).
-        for f in [110, 140, 155] {
+    fn black_keys_take_the_wrist_toward_the_fall_board() {
+        // F#-G#-A# against F-G-A: the same place along the keys, farther in.
+        let (white, _) = held_wrists(&[41, 43, 45], &[65, 67, 69], 2.0);
+        let (black, _) = held_wrists(&[42, 44, 46], &[66, 68, 70], 2.0);
+        for h in 0..2 {
             assert!(
-                dist(poses[f].joints[joint::LEFT_WRIST], rest[0]) < 8.0,
-                "frame {f}"
+                black[h].z < white[h].z - 0.02,
+                "hand {h}: black z {} vs white z {}",
+                black[h].z,
+                white[h].z
             );
-            assert!(
-                dist(poses[f].joints[joint::RIGHT_WRIST], rest[1]) < 8.0,
-                "frame {f}"
-            );
-        }
-        // The right hand is back on the keys for its note at 6 s, the left stays at rest.
-        let at_note = poses[181].joints[joint::RIGHT_WRIST];
-        assert!(
-            dist(at_note, wrist_over_key_px(Hand::Right, 72.0)) < 20.0,
-            "{at_note:?}"
-        );
-        assert!(dist(poses[181].joints[joint::LEFT_WRIST], rest[0]) < 8.0);
-    }
-
-    #[test]
-    fn live_steps_with_lookahead_match_the_offline_performance() {
-        let (notes, beats, frames) = little_piece(12.0);
-        let offline = perform(&notes, &beats, frames, &Style::default(), 21);
-        let inputs = crate::input::frames::frames_from_notes(&notes, &beats, frames);
-        let mut live = ProceduralPerformer::new(Style::default(), 21);
-        for (f, input) in inputs.iter().enumerate() {
-            let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frames);
-            assert_eq!(
-                live.step(input, &inputs[f + 1..end]),
-                offline[f],
-                "frame {f}"
-            );
-        }
-        // Without lookahead the wrists still reach their notes, only later.
-        let mut causal = ProceduralPerformer::new(Style::default(), 21);
-        let poses: Vec<Pose> = inputs.iter().map(|i| causal.step(i, &[])).collect();
-        let (mean, _) = pose_stats(&poses[60..frames - 30]);
-        let (offline_mean, _) = pose_stats(&offline[60..frames - 30]);
-        for j in [joint::LEFT_WRIST, joint::RIGHT_WRIST] {
-            assert!(
-                dist(mean[j], offline_mean[j]) < 10.0,
-                "{:?} vs {:?}",
-                mean[j],
-                offline_mean[j]
-            );
+            assert!((black[h].x - white[h].x).abs() < 0.03);
         }
     }
 
-    /// Right-hand notes at `pitch` with one velocity every 0.5 s; the wrist y per frame.
+    /// Right-hand notes at one pitch and velocity every 0.5 s; the right wrist's height per
+    /// frame, m.
     fn right_wrist_y(velocity: u8, lookahead: usize) -> Vec<f32> {
         let notes: Vec<Note> = (0..8)
             .map(|i| note(1.0 + 0.5 * i as f64, 1.2 + 0.5 * i as f64, 76, velocity))
             .collect();
         let hands = [Hand::Right; 8];
         let frames = handed_frames(&notes, &hands, &[], 150);
-        let mut p = ProceduralPerformer::new(Style::default(), 2);
+        let style = Style {
+            wrist_drift_m: 0.0,
+            ..Style::default()
+        };
+        let mut p = ProceduralPerformer::new(style, 2);
         (0..frames.len())
             .map(|f| {
                 let end = (f + 1 + lookahead).min(frames.len());
-                p.step_handed(&frames[f], &frames[f + 1..end]).joints[joint::RIGHT_WRIST][1]
+                p.step_handed_both(&frames[f], &frames[f + 1..end]).body.joints_m
+                    [joint3::RIGHT_WRIST][1]
             })
             .collect()
     }
@@ -1223,50 +1317,58 @@ mod tests {
         let loud = right_wrist_y(120, PERFORM_LOOKAHEAD_FRAMES);
         let soft = right_wrist_y(30, PERFORM_LOOKAHEAD_FRAMES);
         let blind = right_wrist_y(120, 0);
-        // Onsets at frames 45, 60, ...: compare the frame before an onset with the lowest
-        // point just after it (y down).
+        // Onsets at frames 30, 45, 60, ...: the frame before an onset against the lowest
+        // point just after it (y up).
         let depth = |ys: &[f32], on: usize| {
-            ys[on + 1..on + 6].iter().cloned().fold(f32::MIN, f32::max) - ys[on - 1]
+            ys[on - 1] - ys[on + 1..on + 6].iter().cloned().fold(f32::MAX, f32::min)
         };
         let mut lift_seen = 0;
         for on in [75, 90, 105] {
             assert!(
-                depth(&loud, on) > depth(&soft, on) + 2.0,
+                depth(&loud, on) > depth(&soft, on) + 0.003,
                 "onset {on}: loud strikes deeper"
             );
-            // With lookahead the wrist is higher just before the onset than without.
-            if loud[on - 1] < blind[on - 1] - 1.0 {
+            if loud[on - 1] > blind[on - 1] + 0.002 {
                 lift_seen += 1;
             }
         }
-        assert_eq!(lift_seen, 3);
+        assert_eq!(lift_seen, 3, "with lookahead the wrist is higher before an onset");
+    }
+
+    /// Mean over frames 80..100 of a joint of the 3-D body, for twelve notes of one hand.
+    fn mean_joint(pitch: u8, hand: Hand, j: usize) -> Vec3 {
+        let notes: Vec<Note> = (0..12)
+            .map(|i| note(0.5 + 0.25 * i as f64, 0.7 + 0.25 * i as f64, pitch, 80))
+            .collect();
+        let frames = handed_frames(&notes, &vec![hand; notes.len()], &[], 110);
+        let mut p = ProceduralPerformer::new(Style::default(), 6);
+        let bodies: Vec<Pose3> = (0..frames.len())
+            .map(|f| {
+                p.step_handed_both(&frames[f], &frames[f + 1..(f + 16).min(frames.len())])
+                    .body
+            })
+            .collect();
+        bodies[80..100].iter().map(|b| b.joint(j)).sum::<Vec3>() / 20.0
     }
 
     #[test]
-    fn torso_leans_toward_the_playing_hands() {
-        let neck_x = |pitch: u8, hand: Hand| {
-            let notes: Vec<Note> = (0..12)
-                .map(|i| note(0.5 + 0.25 * i as f64, 0.7 + 0.25 * i as f64, pitch, 80))
-                .collect();
-            let frames = handed_frames(&notes, &vec![hand; notes.len()], &[], 110);
-            let mut p = ProceduralPerformer::new(Style::default(), 6);
-            let poses: Vec<Pose> = (0..frames.len())
-                .map(|f| p.step_handed(&frames[f], &frames[f + 1..(f + 16).min(frames.len())]))
-                .collect();
-            poses[80..100]
-                .iter()
-                .map(|p| p.joints[joint::NECK][0])
-                .sum::<f32>()
-                / 20.0
-        };
-        // High right-hand notes lie to the image left: the neck follows them there.
-        assert!(neck_x(96, Hand::Right) + 10.0 < neck_x(64, Hand::Right));
-        assert!(neck_x(28, Hand::Left) > neck_x(52, Hand::Left) + 10.0);
+    fn trunk_and_head_lean_toward_the_register_and_the_girdle_follows_the_reach() {
+        let neck = |pitch, hand| mean_joint(pitch, hand, joint3::NECK);
+        assert!(neck(96, Hand::Right).x > neck(64, Hand::Right).x + 0.02);
+        assert!(neck(28, Hand::Left).x + 0.02 < neck(52, Hand::Left).x);
+        // The chest twists: toward the treble the left shoulder comes forward (-z).
+        let ls = |pitch| mean_joint(pitch, Hand::Right, joint3::LEFT_SHOULDER);
+        assert!(ls(96).z < ls(64).z - 0.01);
+        // Reaching far up, the right shoulder protracts toward the hand.
+        let rs = |pitch| mean_joint(pitch, Hand::Right, joint3::RIGHT_SHOULDER);
+        assert!(rs(100).z < rs(72).z - 0.01, "{} vs {}", rs(100).z, rs(72).z);
+        // The head turns toward the hands: the nose moves farther than the neck.
+        let nose = |pitch| mean_joint(pitch, Hand::Right, joint3::NOSE);
+        assert!(nose(96).x - nose(64).x > neck(96, Hand::Right).x - neck(64, Hand::Right).x);
     }
 
-    #[test]
-    fn the_head_nods_after_downbeats() {
-        // An even stream of notes, so only the beats differ: downbeats every 2 s.
+    /// The nose's height below the neck per frame, m, with downbeats every 2 s.
+    fn nose_drop(nod_chance: f32) -> Vec<f32> {
         let notes: Vec<Note> = (0..80)
             .map(|i| {
                 note(
@@ -1278,23 +1380,118 @@ mod tests {
             })
             .collect();
         let beats = beats_constant(120.0, "4/4".parse().unwrap(), 1.0, 20.0);
-        let calm_head = Style {
-            sway_px: 0.0,
-            lean: 0.0,
+        let style = Style {
+            nod_chance,
+            nod_deg: 8.0,
+            head_drift_rad: 0.0,
+            sway_rad: 0.0,
             ..Style::default()
         };
-        let poses = perform(&notes, &beats, 600, &calm_head, 8);
-        let nose_y = |f: usize| poses[f].joints[joint::NOSE][1] - poses[f].joints[joint::NECK][1];
+        perform_3d(&notes, &beats, 600, &style, 8)
+            .iter()
+            .map(|b| b.joints_m[joint3::NECK][1] - b.joints_m[joint3::NOSE][1])
+            .collect()
+    }
+
+    #[test]
+    fn nods_come_after_downbeats_and_only_as_often_as_asked() {
+        let always = nose_drop(1.0);
+        let never = nose_drop(0.0);
         let (mut after, mut before) = (0.0, 0.0);
         for bar in 1..9 {
             let downbeat = 30 + bar * 60;
-            after += nose_y(downbeat + 6);
-            before += nose_y(downbeat - 1);
+            after += always[downbeat + 6] - never[downbeat + 6];
+            before += always[downbeat - 1] - never[downbeat - 1];
         }
-        assert!(
-            after > before + 8.0 * 8.0,
-            "nose lower after downbeats: {after} vs {before}"
-        );
+        assert!(after > before + 8.0 * 0.01, "nose lower after downbeats: {after} vs {before}");
+        // The default nods rarely: on few of the 9 downbeats.
+        let poses = {
+            let notes: Vec<Note> = (0..80)
+                .map(|i| note(0.25 * i as f64, 0.25 * i as f64 + 0.2, 60, 64))
+                .collect();
+            let beats = beats_constant(120.0, "4/4".parse().unwrap(), 1.0, 20.0);
+            let mut p = ProceduralPerformer::new(Style::default(), 8);
+            let frames = crate::input::frames::frames_from_notes(&notes, &beats, 600);
+            let mut nods = 0;
+            for f in &frames {
+                p.step(f, &[]);
+                if p.nod_hold == NOD_HOLD_FRAMES {
+                    nods += 1;
+                }
+            }
+            nods
+        };
+        assert!(poses <= 4, "{poses} nods on 10 downbeats");
+    }
+
+    #[test]
+    fn idle_hands_go_to_rest_and_come_back_before_the_next_note() {
+        let notes = [
+            note(0.5, 1.0, 45, 80),
+            note(0.5, 1.0, 72, 80),
+            note(6.0, 6.5, 72, 80),
+        ];
+        let frames = 7 * 30;
+        let bodies = perform_3d(&notes, &[], frames, &Style::default(), 11);
+        let performer = ProceduralPerformer::new(Style::default(), 11);
+        let rest = [
+            performer.rest_wrist_m(Hand::Left),
+            performer.rest_wrist_m(Hand::Right),
+        ];
+        let wrist = |f: usize, j: usize| bodies[f].joint(j);
+        assert!(wrist(28, joint3::RIGHT_WRIST).distance(rest[1]) > 0.1);
+        for f in [110, 140, 155] {
+            assert!(wrist(f, joint3::LEFT_WRIST).distance(rest[0]) < 0.03, "frame {f}");
+            assert!(wrist(f, joint3::RIGHT_WRIST).distance(rest[1]) < 0.03, "frame {f}");
+        }
+        // The right hand is back over its key for the note at 6 s, the left stays at rest.
+        let at_note = wrist(181, joint3::RIGHT_WRIST);
+        assert!((at_note.x - keyboard::key_centre_x_m(72)).abs() < 0.04, "{at_note:?}");
+        assert!(at_note.y > KEY_TOP_Y_M);
+        assert!(wrist(181, joint3::LEFT_WRIST).distance(rest[0]) < 0.03);
+    }
+
+    #[test]
+    fn live_steps_with_lookahead_match_the_offline_performance() {
+        let (notes, beats, frames) = little_piece(12.0);
+        let offline = perform_both(&notes, &beats, frames, &Style::default(), 21);
+        let inputs = crate::input::frames::frames_from_notes(&notes, &beats, frames);
+        let mut live = ProceduralPerformer::new(Style::default(), 21);
+        for (f, input) in inputs.iter().enumerate() {
+            let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frames);
+            assert_eq!(
+                live.step_both(input, &inputs[f + 1..end]),
+                offline[f],
+                "frame {f}"
+            );
+        }
+    }
+
+    #[test]
+    fn steps_do_not_allocate() {
+        use crate::test_support::{counting, random_piece};
+        let frames = random_piece(300, 9);
+        let handed: Vec<HandedFrame> = frames
+            .iter()
+            .map(|f| HandedFrame {
+                frame: *f,
+                left_keys: f.left_hand,
+            })
+            .collect();
+        let mut p = ProceduralPerformer::new(Style::expressive(), 4);
+        let mut sum = 0.0;
+        let before = counting::count();
+        for i in 0..frames.len() {
+            let end = (i + 1 + MAX_LOOKAHEAD_FRAMES).min(frames.len());
+            sum += p.step(&frames[i], &frames[i + 1..end]).joints[4][0];
+            sum += p.step_handed_both(&handed[i], &handed[i + 1..end]).body.joints_m[6][0];
+            if i == 150 {
+                p.reset();
+                p.set_style(Style::calm());
+            }
+        }
+        assert_eq!(counting::count() - before, 0);
+        assert!(sum.is_finite());
     }
 
     #[test]
@@ -1303,7 +1500,7 @@ mod tests {
         let mut frames = vec![FrameInput::default(); 900];
         for f in frames.iter_mut() {
             for _ in 0..rng.random_range(0..6) {
-                let key = rng.random_range(21..=108u8);
+                let key = rng.random_range(0..=127u8);
                 f.keys_down.insert(key);
                 if rng.random_bool(0.5) {
                     f.onset_velocity[key as usize] = rng.random_range(1..=127);
@@ -1317,22 +1514,25 @@ mod tests {
         }
         let wild = Style {
             amplitude: 9.0,
-            lean: f32::NAN,
-            nod_px: 1e9,
+            lean_side_rad_per_m: f32::NAN,
+            nod_deg: 1e9,
+            nod_chance: 1.0,
             agility: 100.0,
             damping: 0.0,
+            wrist_drift_m: 1.0,
             ..Style::expressive()
         };
         for style in [Style::default(), Style::calm(), Style::expressive(), wild] {
             let mut p = ProceduralPerformer::new(style, 1);
             for (i, f) in frames.iter().enumerate() {
                 let end = (i + 1 + 20).min(frames.len());
-                let pose = p.step(f, &frames[i + 1..end]);
-                assert!(pose.is_finite());
-                for xy in pose.joints {
+                let out = p.step_both(f, &frames[i + 1..end]);
+                assert!(out.pixels.is_finite() && out.body.is_finite());
+                for xy in out.pixels.joints {
                     assert!(
                         (0.0..CANVAS_WIDTH_PX).contains(&xy[0])
-                            && (0.0..CANVAS_HEIGHT_PX).contains(&xy[1])
+                            && (0.0..CANVAS_HEIGHT_PX).contains(&xy[1]),
+                        "{xy:?}"
                     );
                 }
             }
@@ -1361,6 +1561,22 @@ mod tests {
         }
     }
 
+    #[test]
+    fn styles_read_from_json_with_defaults_and_reject_unknown_names() {
+        let style: Style = serde_json::from_str(r#"{"nod_deg": 2.5}"#).unwrap();
+        assert_eq!(
+            style,
+            Style {
+                nod_deg: 2.5,
+                ..Style::default()
+            }
+        );
+        let round: Style =
+            serde_json::from_str(&serde_json::to_string(&Style::expressive()).unwrap()).unwrap();
+        assert_eq!(round, Style::expressive());
+        assert!(serde_json::from_str::<Style>(r#"{"nod_px": 2.5}"#).is_err());
+    }
+
     /// Per-joint mean and standard deviation of each coordinate.
     fn pose_stats(poses: &[Pose]) -> ([[f32; 2]; JOINT_COUNT], [[f32; 2]; JOINT_COUNT]) {
         let n = poses.len() as f64;
@@ -1381,14 +1597,46 @@ mod tests {
         (mean, std)
     }
 
+    /// The neutral body (no motion, hands over their neutral pitches) through the paper's
+    /// camera lands on the authors' mean pose: within 8 px per joint.
+    #[test]
+    fn the_neutral_body_projects_onto_the_authors_mean_pose() {
+        let body = BodyMeasures::default();
+        let placed = Trunk::default().place(&body);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let seat = Seat::new(&mut rng);
+        let camera = Camera::paper();
+        let mut pose = Pose3::default();
+        pose.joints_m[joint3::NOSE] = placed.nose.to_array();
+        pose.joints_m[joint3::NECK] = placed.neck.to_array();
+        for h in 0..2 {
+            let [s, e, w] = [
+                [joint3::LEFT_SHOULDER, joint3::LEFT_ELBOW, joint3::LEFT_WRIST],
+                [joint3::RIGHT_SHOULDER, joint3::RIGHT_ELBOW, joint3::RIGHT_WRIST],
+            ][h];
+            let x = keyboard::pitch_x_m(NEUTRAL_PITCH[h]);
+            let target = Vec3::new(x, KEY_TOP_Y_M + WRIST_ABOVE_KEYS_M, WRIST_Z_M);
+            let (elbow, wrist) = two_bone_ik(
+                placed.shoulders[h],
+                target,
+                [body.upper_arm_m, body.forearm_m],
+                Vec3::from_array(ELBOW_POLE[h]),
+            );
+            pose.joints_m[s] = placed.shoulders[h].to_array();
+            pose.joints_m[e] = elbow.to_array();
+            pose.joints_m[w] = wrist.to_array();
+        }
+        let px = camera.project_pose(&pose);
+        for (j, (got, want)) in px.joints.iter().zip(REFERENCE_MEAN_POSE_PX).enumerate() {
+            assert!(dist(*got, want) < 8.0, "joint {j}: {got:?} vs {want:?}");
+        }
+        assert!(seat.neutral_reach_m.iter().all(|&r| r > 0.3 && r < 0.55));
+    }
+
     /// The authors' model outputs on their example pieces, from
     /// `reference/<piece>/pixels_eval.npy`: per-joint mean over frames 30..n-30, and standard
-    /// deviation over frames from one second after the first onset (at least 30) to n-30.
-    /// The spreads skip the lead-in silence because there the authors' model output is
-    /// meaningless (in song_wo_words' 9.4 s lead-in the wrists rise to head height and the nose
-    /// drops to the shoulders); over frames 30..n-30 they would be the second list, shown for
-    /// information.
-    /// One reference piece: the outputs of the authors' model on it.
+    /// deviation over frames from one second after the first onset (at least 30) to n-30
+    /// (in song_wo_words' 9.4 s lead-in the authors' output is meaningless).
     struct PieceReference {
         /// File stem of the example MIDI file.
         name: &'static str,
@@ -1396,8 +1644,6 @@ mod tests {
         mean_px: [[f32; 2]; JOINT_COUNT],
         /// Standard deviation per joint without the lead-in silence, px.
         std_px: [[f32; 2]; JOINT_COUNT],
-        /// Standard deviation per joint over frames 30..n-30, px (information only).
-        std_all_px: [[f32; 2]; JOINT_COUNT],
     }
 
     #[rustfmt::skip]
@@ -1406,25 +1652,21 @@ mod tests {
             name: "Bach_FrenchSuite_1",
             mean_px: [[320.5, 127.5], [386.5, 195.6], [326.8, 191.3], [298.5, 301.0], [241.5, 357.7], [445.2, 197.4], [449.0, 360.9], [330.5, 401.9]],
             std_px: [[18.1, 16.0], [11.7, 5.1], [10.8, 6.2], [10.3, 4.7], [16.7, 8.8], [13.0, 6.3], [17.8, 7.8], [22.6, 12.1]],
-            std_all_px: [[18.0, 16.1], [11.6, 5.2], [10.7, 6.3], [10.3, 4.7], [16.7, 8.8], [12.9, 6.4], [18.0, 7.9], [22.7, 12.2]],
         },
         PieceReference {
             name: "Beethoven_No31_Op110_Ch1",
             mean_px: [[305.4, 129.4], [373.0, 193.3], [317.5, 193.6], [281.9, 297.5], [213.0, 345.8], [426.9, 191.3], [415.2, 353.0], [297.6, 386.3]],
             std_px: [[28.4, 16.5], [22.3, 6.8], [18.6, 6.4], [20.9, 7.1], [30.9, 15.4], [26.9, 10.0], [36.4, 12.9], [39.4, 19.1]],
-            std_all_px: [[28.3, 16.6], [22.2, 6.8], [18.5, 6.5], [21.0, 7.1], [31.0, 15.4], [26.8, 10.0], [36.2, 12.9], [39.3, 19.2]],
         },
         PieceReference {
             name: "Mozart_K545_Ch2",
             mean_px: [[322.0, 123.2], [390.8, 194.0], [334.3, 187.9], [305.6, 301.6], [249.3, 356.5], [445.9, 197.3], [433.0, 362.6], [309.1, 389.4]],
             std_px: [[20.4, 15.3], [13.4, 4.6], [12.7, 5.9], [10.4, 4.3], [17.1, 7.9], [14.2, 5.9], [18.0, 7.9], [18.4, 10.8]],
-            std_all_px: [[20.3, 15.4], [13.4, 4.8], [12.7, 6.0], [10.5, 4.3], [17.2, 8.0], [14.2, 6.1], [18.0, 8.1], [18.3, 10.9]],
         },
         PieceReference {
             name: "song_wo_words",
             mean_px: [[327.1, 144.3], [386.8, 199.0], [330.5, 196.0], [306.3, 301.5], [264.2, 356.8], [442.7, 199.7], [431.9, 355.5], [316.3, 382.5]],
             std_px: [[31.6, 16.5], [23.5, 6.4], [20.2, 6.1], [16.5, 4.2], [22.8, 11.0], [26.9, 10.7], [26.9, 14.2], [27.7, 19.7]],
-            std_all_px: [[32.6, 33.4], [28.0, 7.3], [20.4, 13.3], [16.6, 17.9], [25.0, 42.9], [36.1, 11.9], [32.3, 40.5], [28.2, 59.1]],
         },
     ];
 
@@ -1446,8 +1688,6 @@ mod tests {
     /// `perform` with the default style on the four example files: the mean pose of the pieces
     /// within 15 px per coordinate of the reference average, each piece's within 25 px of its
     /// own, and every joint's spread within a factor of 2 of the reference, piece by piece.
-    const SEED: u64 = 0;
-
     #[test]
     fn calibrated_against_the_authors_model_outputs() {
         use crate::input::midi::{read_midi_file, TrackSelection};
@@ -1470,26 +1710,22 @@ mod tests {
             name,
             mean_px: ref_mean,
             std_px: ref_std,
-            std_all_px: ref_std_all,
         } in REFERENCE
         {
             let path = dir.join(format!("{name}.mid"));
             let performance =
                 read_midi_file(&path, TrackSelection::All).unwrap_or_else(|e| panic!("{e}"));
-            let beats =
-                crate::input::metric::beats_from_tempo_map(&performance).unwrap_or_default();
+            let beats = crate::input::metric::beats_from_tempo_map(&performance).unwrap_or_default();
             let frames = performance.frame_count();
-            let poses = perform(&performance.notes, &beats, frames, &Style::default(), SEED);
+            let poses = perform(&performance.notes, &beats, frames, &Style::default(), 0);
             let first_onset = frame_of(performance.notes[0].onset_s).max(0) as usize;
             let (mean, _) = pose_stats(&poses[30..frames - 30]);
             let (_, std) = pose_stats(&poses[(first_onset + 30).max(30)..frames - 30]);
-            let (_, std_all) = pose_stats(&poses[30..frames - 30]);
-            eprintln!("{name}: {frames} frames; joint: mean (ref) | std (ref) | spread ratio (all frames)");
+            eprintln!("{name}: {frames} frames; joint: mean (ref) | std (ref) | spread ratio");
             for j in 0..JOINT_COUNT {
                 let ratio = spread(std[j]) / spread(ref_std[j]);
-                let ratio_all = spread(std_all[j]) / spread(ref_std_all[j]);
                 eprintln!(
-                    "  {:>14} ({:5.1},{:5.1}) ({:5.1},{:5.1}) | ({:4.1},{:4.1}) ({:4.1},{:4.1}) | {ratio:.2} ({ratio_all:.2})",
+                    "  {:>14} ({:5.1},{:5.1}) ({:5.1},{:5.1}) | ({:4.1},{:4.1}) ({:4.1},{:4.1}) | {ratio:.2}",
                     JOINT_NAMES[j], mean[j][0], mean[j][1], ref_mean[j][0], ref_mean[j][1],
                     std[j][0], std[j][1], ref_std[j][0], ref_std[j][1],
                 );
@@ -1515,11 +1751,10 @@ mod tests {
                 }
             }
         }
-        eprintln!("average of the pieces: mean (ref)");
         for j in 0..JOINT_COUNT {
             let (m, r) = (mean_of_means[j], REFERENCE_MEAN_POSE_PX[j]);
             eprintln!(
-                "  {:>14} ({:5.1},{:5.1}) ({:5.1},{:5.1})",
+                "  average {:>14} ({:5.1},{:5.1}) ({:5.1},{:5.1})",
                 JOINT_NAMES[j], m[0], m[1], r[0], r[1]
             );
             for c in 0..2 {
