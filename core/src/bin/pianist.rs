@@ -23,6 +23,7 @@ use pianist_core::training::dataset::{
     image_plane_from, mean_absolute_error, mean_pose, model_mae, procedural_recording,
     read_motion_for, recording_from_motion, style_presets, synthetic_piece, synthetic_recordings,
 };
+use pianist_core::io::avatar::{write_avatar_from_2d, AvatarFormat};
 use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
 };
@@ -148,7 +149,8 @@ enum Command {
         /// BatchNorm on each window's own statistics (what the authors' script computes).
         #[arg(long)]
         batch_norm_per_window: bool,
-        /// Output file: .json, .csv or .jsonl.
+        /// Output file: .json, .csv or .jsonl (2-D motion), or .bvh or .glb (a 3-D rig for
+        /// Blender, three.js and game engines: the 2-D motion lifted to the seated body).
         #[arg(long, short)]
         out: PathBuf,
     },
@@ -329,7 +331,16 @@ fn run(cli: Cli) -> Result<()> {
             batch_norm_per_window,
             out,
         } => {
-            let format = MotionFormat::from_path(&out)?;
+            let avatar = AvatarFormat::from_path(&out);
+            let format = match avatar {
+                Some(_) => None,
+                None => Some(MotionFormat::from_path(&out).map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}: unknown output format; use a .json, .csv, .jsonl, .bvh or .glb file name",
+                        out.display()
+                    )
+                })?),
+            };
             let mut options = beats.options()?;
             if compat_2019 {
                 options.selection = TrackSelection::FirstInstrument;
@@ -368,6 +379,30 @@ fn run(cli: Cli) -> Result<()> {
                 }
             };
             let elapsed = started.elapsed().as_secs_f64();
+            if let Some(avatar) = avatar {
+                let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+                let exported = Instant::now();
+                let report = write_avatar_from_2d(&out, avatar, &px)?;
+                let export_s = exported.elapsed().as_secs_f64();
+                eprintln!(
+                    "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; lifted \
+                     to 3-D (reprojection mean {:.2} px, max {:.1} px, {} joints out of reach) \
+                     and exported in {:.3} s ({:.0} frames/s); wrote {}",
+                    input.display(),
+                    px.len(),
+                    px.len() as f64 / 30.0,
+                    elapsed,
+                    px.len() as f64 / elapsed.max(1e-9),
+                    piece.beat_source,
+                    report.mean_reprojection_px,
+                    report.max_reprojection_px,
+                    report.out_of_reach,
+                    export_s,
+                    px.len() as f64 / export_s.max(1e-9),
+                    out.display()
+                );
+                return Ok(());
+            }
             let (frame, poses) = match coords {
                 Coords::Normalized => (CoordFrame::Normalized, poses),
                 Coords::Pixels => {
@@ -382,7 +417,7 @@ fn run(cli: Cli) -> Result<()> {
                     )
                 }
             };
-            write_motion(&out, &piece.clip(&poses, frame, Some(plane)), Some(format))?;
+            write_motion(&out, &piece.clip(&poses, frame, Some(plane)), format)?;
             eprintln!(
                 "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; wrote {}",
                 input.display(),

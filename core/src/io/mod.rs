@@ -2,4 +2,7 @@
 //! Lines, OpenPose import).
 
 pub mod atomic;
+pub mod avatar;
+pub mod bvh;
+pub mod gltf;
 pub mod motion;
