@@ -168,8 +168,8 @@ enum Command {
         /// Timed streaming steps.
         #[arg(long, default_value_t = 5000)]
         stream_steps: usize,
-        /// Timed burn training steps of 16 chunks of 64 frames.
-        #[arg(long, default_value_t = 2)]
+        /// Timed steps of `train` (16 chunks of 64 frames each) after a warm-up step.
+        #[arg(long, default_value_t = 5)]
         train_steps: usize,
         /// The MIDI file of `peak_rss_mb` (this executable's `generate` run on it); default:
         /// the longest reference piece in ../shared/data, skipped when missing.

@@ -17,16 +17,35 @@ use serde::{Deserialize, Serialize};
 use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 use crate::skeleton::POSE_VALUES;
 
-/// The device tensors run on: burn's Flex CPU backend with the `flex` feature, else NdArray.
+/// The device inference tensors run on (burn's NdArray CPU backend). Inference of the default
+/// network runs on `crate::network::fast` anyway; this is the burn path for the other configurations.
 pub fn default_device() -> Device {
+    #[allow(deprecated)] // NdArray is the backend this project was asked to default to.
+    Device::ndarray()
+}
+
+/// The device training runs on: burn's Flex CPU backend when the `flex` feature is on (the
+/// default build), else [`default_device`]. Flex trains several times faster than NdArray here:
+/// burn-ndarray's transposed convolution, the input gradient of the second convolution, is a
+/// direct loop over every input pixel and kernel tap, where Flex uses an im2col product
+/// (see the README's speed section for the profile). Training moves the model here and back.
+pub fn training_device() -> Device {
     #[cfg(feature = "flex")]
     {
         Device::flex()
     }
     #[cfg(not(feature = "flex"))]
     {
-        #[allow(deprecated)] // NdArray is the backend this project was asked to default to.
-        Device::ndarray()
+        default_device()
+    }
+}
+
+/// The backend of [`training_device`], for reports: `"flex"` or `"ndarray"`.
+pub fn training_backend_name() -> &'static str {
+    if cfg!(feature = "flex") {
+        "flex"
+    } else {
+        "ndarray"
     }
 }
 
