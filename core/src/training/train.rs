@@ -412,7 +412,9 @@ pub fn train(
         _ => false,
     };
     let channels = model.header.config.roll_channels;
-    let mut net: PianistNet = model.net.valid().fork(&device).train();
+    // Moved, not cloned: parameters not initialized yet then initialize on the seeded training
+    // device (a clone would initialize them where they are, from an unseeded generator).
+    let mut net: PianistNet = model.net.fork(&device).train();
     let mode: MetricMode = config.metric.into();
     let adam = |decay: bool| {
         let c = AdamConfig::new();
