@@ -81,6 +81,9 @@ impl Default for ModelConfig {
 }
 
 /// Output length of a ceil-mode pool over `len` (a window must start inside the input).
+/// Largest channel, feature or hidden-unit count a model file may declare.
+pub const MAX_LAYER_SIZE: usize = 4096;
+
 fn ceil_pool_len(len: usize, kernel: usize) -> usize {
     if len < kernel {
         return 1;
@@ -143,6 +146,22 @@ impl ModelConfig {
         {
             return Err("every layer size must be positive".into());
         }
+        if [
+            self.conv1_channels,
+            self.conv2_channels,
+            self.roll_features,
+            self.metric_channels,
+            self.metric_features,
+            self.lstm1_hidden,
+            self.lstm2_hidden,
+        ]
+        .iter()
+        .any(|&n| n > MAX_LAYER_SIZE)
+        {
+            return Err(format!(
+                "a layer size above {MAX_LAYER_SIZE} (channels, features or hidden units)"
+            ));
+        }
         if self.roll_channels > 4 || self.pool1.iter().chain(&self.pool2).any(|&p| p > 8) {
             return Err("roll channels above 4 or pools above 8 are not supported".into());
         }
@@ -152,6 +171,29 @@ impl ModelConfig {
             return Err("the first pool leaves too little for the second 5x5 convolution".into());
         }
         Ok(())
+    }
+
+    /// Number of values the network stores (weights, biases, BatchNorm statistics), `None`
+    /// on overflow: a file must hold at least this many before anything is allocated.
+    pub fn parameter_count(&self) -> Option<u64> {
+        let m = |a: usize, b: usize| (a as u64).checked_mul(b as u64);
+        let conv =
+            |i: usize, o: usize, k: usize| m(i, o)?.checked_mul(k as u64)?.checked_add(o as u64);
+        let linear = |i: usize, o: usize| m(i, o)?.checked_add(o as u64);
+        let lstm = |i: usize, h: usize| linear(i, h)?.checked_add(linear(h, h)?)?.checked_mul(4);
+        let bn = |c: usize| if self.batch_norm { m(c, 4) } else { Some(0) };
+        let mut total = conv(self.roll_channels, self.conv1_channels, 25)?;
+        total = total.checked_add(bn(self.conv1_channels)?)?;
+        total = total.checked_add(conv(self.conv1_channels, self.conv2_channels, 25)?)?;
+        total = total.checked_add(bn(self.conv2_channels)?)?;
+        total = total.checked_add(linear(self.roll_flat_len(), self.roll_features)?)?;
+        if self.metric_branch {
+            total = total.checked_add(conv(1, self.metric_channels, 15)?)?;
+            total = total.checked_add(linear(self.metric_flat_len(), self.metric_features)?)?;
+        }
+        total = total.checked_add(lstm(self.lstm_input(), self.lstm1_hidden)?)?;
+        total = total.checked_add(lstm(self.lstm1_hidden, self.lstm2_hidden)?)?;
+        total.checked_add(linear(self.lstm2_hidden, POSE_VALUES)?)
     }
 
     /// A network with freshly initialized weights.

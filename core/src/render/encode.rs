@@ -228,6 +228,7 @@ pub(super) fn write_mp4(
         .suffix(".wav")
         .tempfile()
         .map_err(|e| write_err(format!("cannot create the temporary audio file: {e}")))?;
+    let _wav_listed = crate::io::atomic::TempRegistration::new(wav.path());
     write_wav(wav.as_file_mut(), audio, AUDIO_SAMPLE_RATE)
         .map_err(|e| write_err(format!("cannot write the temporary audio file: {e}")))?;
 
@@ -244,6 +245,7 @@ pub(super) fn write_mp4(
     let video = builder
         .tempfile_in(dir)
         .map_err(|e| write_err(format!("cannot create a file in {}: {e}", dir.display())))?;
+    let _video_listed = crate::io::atomic::TempRegistration::new(video.path());
 
     let size = format!("{}x{}", scene.width(), scene.height());
     let mut child = Command::new(ffmpeg)

@@ -163,6 +163,9 @@ impl fmt::Display for OutputKind {
 /// How to render.
 #[derive(Clone, Debug)]
 pub struct RenderOptions {
+    /// Most video frames rendered ([`DEFAULT_MAX_RENDER_FRAMES`]); longer requests are refused
+    /// before any frame is drawn.
+    pub max_frames: usize,
     /// Output frames per second (motion is interpolated between its own frames).
     pub fps: f64,
     /// First second of the piece to show.
@@ -189,9 +192,13 @@ impl Default for RenderOptions {
             roll_window_s: DEFAULT_ROLL_WINDOW_S,
             ffmpeg: OsString::from("ffmpeg"),
             progress: false,
+            max_frames: DEFAULT_MAX_RENDER_FRAMES,
         }
     }
 }
+
+/// Default bound of the frames one render draws: two hours at 30 fps.
+pub const DEFAULT_MAX_RENDER_FRAMES: usize = 2 * 3600 * 30;
 
 /// One motion to draw, with the label shown over its panel in side-by-side mode.
 #[derive(Clone, Debug)]
@@ -319,7 +326,15 @@ fn render_with_path(
         Some(d) => d.min(end_s - options.start_s),
         None => end_s - options.start_s,
     };
-    let frame_count = ((duration_s * options.fps) + 1e-6).floor().max(1.0) as usize;
+    let frames_f = ((duration_s * options.fps) + 1e-6).floor().max(1.0);
+    if !(frames_f <= options.max_frames as f64) {
+        return Err(empty(format!(
+            "{frames_f} frames ({duration_s:.1} s at {} fps) is more than the maximum of {} \
+             (raise it with --max-frames, or give --duration-s)",
+            options.fps, options.max_frames
+        )));
+    }
+    let frame_count = frames_f as usize;
     let times: Vec<f64> = (0..frame_count)
         .map(|k| options.start_s + k as f64 / options.fps)
         .collect();

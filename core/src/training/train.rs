@@ -62,6 +62,50 @@ pub struct TrainConfig {
     pub max_steps: Option<usize>,
 }
 
+/// Largest chunk of truncated backpropagation accepted, in frames (a minute at 30 fps).
+pub const MAX_CHUNK_FRAMES: usize = 1800;
+/// Largest batch accepted, in parallel chunks.
+pub const MAX_BATCH_SIZE: usize = 4096;
+
+impl TrainConfig {
+    /// Checks every setting before any work, so a bad one is one clear error, not a panic
+    /// or a model of NaN weights.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |m: String| Err(TrainError::BadOption(m));
+        if self.chunk_frames == 0 || self.chunk_frames > MAX_CHUNK_FRAMES {
+            return bad(format!(
+                "--chunk-frames {}: expected 1 to {MAX_CHUNK_FRAMES} frames",
+                self.chunk_frames
+            ));
+        }
+        if self.batch_size == 0 || self.batch_size > MAX_BATCH_SIZE {
+            return bad(format!(
+                "--batch-size {}: expected 1 to {MAX_BATCH_SIZE} chunks",
+                self.batch_size
+            ));
+        }
+        if !(self.learning_rate.is_finite()
+            && self.learning_rate > 0.0
+            && self.learning_rate <= 1.0)
+        {
+            return bad(format!(
+                "--learning-rate {}: expected a number above 0 and at most 1",
+                self.learning_rate
+            ));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(format!(
+                "weight decay {}: expected a finite number >= 0",
+                self.weight_decay
+            ));
+        }
+        if self.epochs == 0 {
+            return bad("--epochs 0: expected at least one epoch".into());
+        }
+        Ok(())
+    }
+}
+
 /// Serializable [`MetricMode`].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -148,6 +192,9 @@ pub enum TrainError {
     /// The model could not be saved or loaded.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// A training setting is out of range.
+    #[error("{0}")]
+    BadOption(String),
     /// The loss became NaN or infinite.
     #[error("the loss diverged (not finite) at epoch {epoch}")]
     Diverged {
@@ -339,6 +386,7 @@ pub fn train(
     checkpoint_dir: Option<&Path>,
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(PianistModel, Vec<EpochRecord>), TrainError> {
+    config.validate()?;
     let total_frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
     if total_frames == 0 {
         return Err(TrainError::NoData(format!(

@@ -134,10 +134,12 @@ pub fn read_motion_json_with_source(
             .unwrap_or_else(|| json_error(path, e))
     })?;
 
-    if !(doc.fps.is_finite() && doc.fps > 0.0) {
+    if !(doc.fps.is_finite() && (super::MIN_FPS..=super::MAX_FPS).contains(&doc.fps)) {
         return Err(invalid(format!(
-            "fps is {}; it must be a positive number",
-            doc.fps
+            "fps is {}; it must be a number from {} to {}",
+            doc.fps,
+            super::MIN_FPS,
+            super::MAX_FPS
         )));
     }
     if doc.joints.len() != JOINT_COUNT {
@@ -170,6 +172,12 @@ pub fn read_motion_json_with_source(
     let mut frames = Vec::with_capacity(doc.frames.len());
     for (i, raw) in doc.frames.into_iter().enumerate() {
         let index = raw.index;
+        if index.unsigned_abs() > super::MAX_FRAME_INDEX as u64 {
+            return Err(invalid(format!(
+                "frames[{i}] has index {index}, beyond +-{} (a day at 30 fps)",
+                super::MAX_FRAME_INDEX
+            )));
+        }
         let frame = raw
             .into_frame()
             .map_err(|p| invalid(format!("frames[{i}] (index {index}): {p}")))?;

@@ -159,6 +159,12 @@ pub fn read_motion_jsonl(path: &Path) -> Result<MotionClip, MotionError> {
             Some(_) => {}
         }
         let index = raw.index;
+        if index.unsigned_abs() > super::MAX_FRAME_INDEX as u64 {
+            return Err(invalid(format!(
+                "line {line_no} has index {index}, beyond +-{} (a day at 30 fps)",
+                super::MAX_FRAME_INDEX
+            )));
+        }
         let frame = raw
             .into_frame()
             .map_err(|p| invalid(format!("line {line_no} (index {index}): {p}")))?;
