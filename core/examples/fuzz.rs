@@ -189,7 +189,10 @@ fn main() {
                     // A case over the timeout: a hang. Kill this child (by its own id).
                     let _ = proc.kill();
                     if let Some((t, _)) = &current {
-                        let i = Target::ALL.iter().position(|x| x.name() == t).unwrap();
+                        let i = Target::ALL
+                            .iter()
+                            .position(|x| x.name() == t.as_str())
+                            .unwrap();
                         tally[i].hangs += 1;
                         keep_input(&args.crash_dir, t, "hang", seed);
                     }
@@ -202,7 +205,10 @@ fn main() {
         if !finished && !status.success() {
             // Killed by an abort (an allocation over the cap) or a signal: a crash.
             if let Some((t, _)) = &current {
-                let i = Target::ALL.iter().position(|x| x.name() == t).unwrap();
+                let i = Target::ALL
+                    .iter()
+                    .position(|x| x.name() == t.as_str())
+                    .unwrap();
                 tally[i].crashes += 1;
                 keep_input(&args.crash_dir, t, "abort", seed);
             }

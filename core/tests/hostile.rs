@@ -354,17 +354,17 @@ fn bad_training_options_are_refused_before_any_work_and_write_no_model() {
     ] {
         let started = Instant::now();
         let option = format!("{flag}={value}");
-        let result = pianist(&[
-            "train",
-            "--synthetic",
-            "1",
-            "--synthetic-seconds=5",
-            "--epochs",
-            "1",
-            &option,
-            "--out",
-            s(&out),
-        ]);
+        let seconds = if flag == "--synthetic-seconds" {
+            option.clone()
+        } else {
+            "--synthetic-seconds=5".to_owned()
+        };
+        let mut args = vec!["train", "--synthetic", "1", &seconds, "--epochs", "1"];
+        if flag != "--synthetic-seconds" {
+            args.push(&option);
+        }
+        args.extend(["--out", s(&out)]);
+        let result = pianist(&args);
         assert!(
             started.elapsed() < Duration::from_secs(10),
             "{flag} {value}"
@@ -402,7 +402,7 @@ fn motion_files_with_absurd_fps_or_indices_are_refused_before_rendering() {
     let last = huge_index["frames"].as_array().unwrap().len() - 1;
     huge_index["frames"][last]["index"] = serde_json::json!(1i64 << 53);
     let mut long = doc.clone();
-    long["frames"][last]["index"] = serde_json::json!(10_000_000);
+    long["frames"][last]["index"] = serde_json::json!(2_000_000);
     for (name, doc, needle) in [
         ("tiny_fps.json", &tiny_fps, "fps is"),
         ("huge_index.json", &huge_index, "beyond"),

@@ -374,7 +374,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let format = MotionFormat::from_path(&out)?;
             let model_file = model.strip_prefix("chainer:").unwrap_or(&model);
-            refuse_overwriting_inputs(&out, &[&input, Path::new(model_file)], &beats)?;
+            refuse_overwriting_inputs(&out, &[input.as_path(), Path::new(model_file)], &beats)?;
             let mut options = beats.options()?;
             if compat_2019 {
                 options.selection = TrackSelection::FirstInstrument;
@@ -492,7 +492,7 @@ fn run(cli: Cli) -> Result<()> {
             max_frames,
             out,
         } => {
-            let mut inputs: Vec<&Path> = vec![&motion, &midi];
+            let mut inputs: Vec<&Path> = vec![motion.as_path(), midi.as_path()];
             inputs.extend(compare.as_deref());
             inputs.extend(background.as_deref());
             refuse_overwriting_inputs(&out, &inputs, &beats)?;

@@ -119,8 +119,7 @@ pub fn check_length(
             |a, b| if b.is_nan() { f64::INFINITY } else { a.max(b) },
         );
     let minutes = latest_s / 60.0;
-    if minutes.partial_cmp(&max_minutes) != Some(std::cmp::Ordering::Greater) && minutes.is_finite()
-    {
+    if minutes.is_finite() && minutes <= max_minutes {
         return Ok(());
     }
     Err(PieceError::TooLong {

@@ -15,8 +15,12 @@ pub struct SameFileError {
 
 /// Fails when `out` is the same file as any of `inputs` (same device and inode on Unix, same
 /// file index on Windows). A missing output or input is never the same file.
-pub fn refuse_overwriting_inputs(out: &Path, inputs: &[&Path]) -> Result<(), SameFileError> {
+pub fn refuse_overwriting_inputs<P: AsRef<Path>>(
+    out: &Path,
+    inputs: &[P],
+) -> Result<(), SameFileError> {
     for input in inputs {
+        let input = input.as_ref();
         if same_file::is_same_file(out, input).unwrap_or(false) {
             return Err(SameFileError {
                 out: out.to_owned(),

@@ -327,7 +327,7 @@ fn render_with_path(
         None => end_s - options.start_s,
     };
     let frames_f = ((duration_s * options.fps) + 1e-6).floor().max(1.0);
-    if !(frames_f <= options.max_frames as f64) {
+    if frames_f.is_nan() || frames_f > options.max_frames as f64 {
         return Err(empty(format!(
             "{frames_f} frames ({duration_s:.1} s at {} fps) is more than the maximum of {} \
              (raise it with --max-frames, or give --duration-s)",
