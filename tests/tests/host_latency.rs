@@ -23,22 +23,6 @@ fn playing() -> TransportPlan {
     }
 }
 
-/// Output audio is the test input delayed by exactly `delay` samples.
-fn assert_audio_delayed(result: &RunResult, delay: u32, what: &str) {
-    let delay = u64::from(delay);
-    for (ch, out) in [&result.left, &result.right].into_iter().enumerate() {
-        for (n, &s) in out.iter().enumerate() {
-            let n = n as u64;
-            let want = if n < delay {
-                0.0
-            } else {
-                input_sample(ch, n - delay)
-            };
-            assert_eq!(s, want, "{what}: channel {ch} sample {n}");
-        }
-    }
-}
-
 #[test]
 fn turning_delay_compensation_off_while_active_waits_for_the_restart() {
     let osc = OscListener::start();
@@ -61,7 +45,7 @@ fn turning_delay_compensation_off_while_active_waits_for_the_restart() {
     // Until the restart the host compensates the latency it was told, and the plugin keeps to
     // it: the same reported value, and the pass-through still delayed by exactly that much.
     assert_eq!(plugin.latency_samples(), LIVE_LATENCY_48K);
-    assert_audio_delayed(&result, LIVE_LATENCY_48K, "before the restart");
+    assert_audio_delayed(&result, u64::from(LIVE_LATENCY_48K), "before the restart");
     plugin.deactivate(processor);
     assert_eq!(
         plugin.latency_changed_calls(),
@@ -102,7 +86,11 @@ fn a_faster_mode_keeps_the_skeleton_at_the_reported_latency_until_the_restart() 
     let mode = plugin.param_id("Mode");
     let total = 3 * 48_000;
     let result = processor.run(total, 512, playing(), &[(0, In::Param(mode, PROCEDURAL))]);
-    assert_audio_delayed(&result, LIVE_LATENCY_48K, "procedural before the restart");
+    assert_audio_delayed(
+        &result,
+        u64::from(LIVE_LATENCY_48K),
+        "procedural before the restart",
+    );
     plugin.pump();
     assert!(
         plugin.take_restart_request(),

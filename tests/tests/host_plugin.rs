@@ -65,20 +65,6 @@ fn assert_events_match(got: &[(u64, Out)], want: &[(u64, Out)], what: &str) {
     }
 }
 
-fn assert_audio_delayed(result: &RunResult, delay: u64, what: &str) {
-    for (ch, out) in [&result.left, &result.right].into_iter().enumerate() {
-        for (n, &s) in out.iter().enumerate() {
-            let n = n as u64;
-            let want = if n < delay {
-                0.0
-            } else {
-                input_sample(ch, n - delay)
-            };
-            assert_eq!(s, want, "{what}: channel {ch} sample {n}");
-        }
-    }
-}
-
 fn assert_frames_sane(frames: &[SkeletonFrame]) {
     for f in frames {
         assert_eq!(f.coords.len(), 16);

@@ -493,6 +493,21 @@ pub fn input_sample(channel: usize, n: u64) -> f32 {
     phase.sin() * 0.5
 }
 
+/// Asserts that the output audio is the test input delayed by exactly `delay` samples.
+pub fn assert_audio_delayed(result: &RunResult, delay: u64, what: &str) {
+    for (ch, out) in [&result.left, &result.right].into_iter().enumerate() {
+        for (n, &s) in out.iter().enumerate() {
+            let n = n as u64;
+            let want = if n < delay {
+                0.0
+            } else {
+                input_sample(ch, n - delay)
+            };
+            assert_eq!(s, want, "{what}: channel {ch} sample {n}");
+        }
+    }
+}
+
 impl Processor {
     /// Processes `total` samples in blocks of `block`, with `events` at absolute sample
     /// positions and the transport following `plan` (tempo 120, 4/4). Runs on its own thread,
