@@ -3,7 +3,8 @@
 //!
 //! Inputs follow torch_ref: the default network with random weights, piano rolls with 5 % of
 //! the cells set (random frames with 6 or 7 keys down), a 5400-frame (3-minute) piece offline,
-//! 16 chunks of 64 frames for training (burn, as `train::train` runs it). Times are wall clock.
+//! 16 chunks of 64 frames for training (`train::train` itself, on its training device: Flex in
+//! the default build). Times are wall clock.
 //!
 //! NOTE: training runs on one thread without a thread pool. burn-flex 0.22.1 parallelizes
 //! only behind its optional `rayon` feature (gemm's `Parallelism::Rayon` for large products,
@@ -16,19 +17,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::prelude::*;
 use serde_json::json;
 
 use crate::input::frames::FrameInput;
 use crate::input::metric::MetricClass;
-use crate::input::window::{
-    piece_strip, strip_columns, FrameRing, MetricMode, METRIC_LEN, METRIC_ROWS, PITCHES, ROLL_LEN,
-};
+use crate::input::window::{FrameRing, MetricMode, METRIC_LEN, ROLL_LEN};
 use crate::network::fast::{generate_raw_threads, FastNet, FastStream};
 use crate::network::file::PianistModel;
 use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
-use crate::skeleton::POSE_VALUES;
+use crate::skeleton::{Pose, JOINT_COUNT, POSE_VALUES};
+use crate::training::train::{train, Recording, TrainConfig, TrainEvent};
 
 /// What [`run_bench`] measures and how long.
 #[derive(Clone, Debug, PartialEq)]
@@ -45,7 +43,8 @@ pub struct BenchOptions {
     pub burn_stream_steps: usize,
     /// Frames of burn's offline pass (0 skips `burn_offline_frames_per_s`).
     pub burn_offline_frames: usize,
-    /// Timed burn training steps of 16 x 64 frames (0 skips `train_frames_per_s`).
+    /// Timed steps of `train::train`, 16 chunks of 64 frames each, after one warm-up step (0
+    /// skips `train_frames_per_s`).
     pub train_steps: usize,
     /// Seed of the random piece.
     pub seed: u64,
@@ -75,7 +74,7 @@ impl Default for BenchOptions {
             threads_all: 0,
             burn_stream_steps: 30,
             burn_offline_frames: 256,
-            train_steps: 2,
+            train_steps: 5,
             seed: 1,
             rss_generate: None,
         }
@@ -115,7 +114,7 @@ fn median(mut values: Vec<f64>) -> f64 {
 /// Runs the benchmark and returns its JSON object: `stream_step_us`,
 /// `stream_anticipation_step_us` (the score agrees with the performance),
 /// `stream_anticipation_diverging_step_us` (it never does), `offline_frames_per_s`, `offline_frames_per_s_all_threads`,
-/// `train_frames_per_s` (with `train_cpu_per_wall`), `burn_stream_step_us`,
+/// `train_frames_per_s` (with `train_cpu_per_wall` and `train_backend`), `burn_stream_step_us`,
 /// `burn_offline_frames_per_s`, `peak_rss_mb` (with `peak_rss_midi` and `peak_rss_frames`, when
 /// [`BenchOptions::rss_generate`] is set; measured first, `peak_rss_floor_mb` is this process's
 /// peak at the spawn, which bounds it from below) and the context (`threads`, `threads_all`, `params`).
@@ -251,10 +250,11 @@ pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
         result["burn_offline_frames_per_s"] = json!(n as f64 / started.elapsed().as_secs_f64());
     }
 
-    // Training stays on burn: forward, backward and Adam on 16 chunks of 64 frames.
+    // Training: `train::train` on 16 streams, steps of 16 chunks of 64 frames.
     if options.train_steps > 0 {
         let (wall, cpu) = (Instant::now(), rusage::cpu_seconds(rusage::SELF));
         result["train_frames_per_s"] = json!(train_frames_per_s(&piece, options.train_steps));
+        result["train_backend"] = json!(crate::network::model::training_backend_name());
         if let (Some(before), Some(after)) = (cpu, rusage::cpu_seconds(rusage::SELF)) {
             result["train_cpu_per_wall"] = json!((after - before) / wall.elapsed().as_secs_f64());
         }
@@ -264,63 +264,72 @@ pub fn run_bench(options: &BenchOptions) -> serde_json::Value {
     result
 }
 
-/// burn training throughput as torch_ref measures it and `train::train` trains: 16 strips of
-/// 64 frames through `PianistNet::forward_strips`, L1 loss summed over the 16 values of a frame
-/// and averaged over frames, backward, Adam; one warm-up step, then `steps` timed steps.
+/// Training throughput of [`crate::training::train::train`] itself, in the units of torch_ref's
+/// `train_frames_per_s`: `BATCH` recordings of random frames and poses, one per stream, with
+/// the default [`TrainConfig`] (16 chunks of 64 frames per step, Adam with weight decay,
+/// the joints-only loss of the first epoch, the LSTM state carried from step to step) on
+/// [`crate::network::model::training_device`]. The first step warms up; the `steps` after it are timed
+/// from progress event to progress event, so the per-step work of `train` (building the
+/// strips, masks and targets, the loss, the optimizer) is all inside.
 fn train_frames_per_s(piece: &[FrameInput], steps: usize) -> f64 {
-    const BATCH: usize = 16;
-    const CHUNK: usize = 64;
-    let device = default_device().autodiff();
-    let mut net = ModelConfig::default().init(&device).train();
-    let width = strip_columns(CHUNK);
-    let (mut roll, mut metric) = (
-        vec![0.0; BATCH * PITCHES * width],
-        vec![0.0; BATCH * METRIC_ROWS * width],
-    );
-    for (s, (r, m)) in roll
-        .chunks_exact_mut(PITCHES * width)
-        .zip(metric.chunks_exact_mut(METRIC_ROWS * width))
-        .enumerate()
-    {
-        piece_strip(
-            piece,
-            (s * CHUNK) % piece.len().saturating_sub(CHUNK).max(1),
-            CHUNK,
-            MetricMode::On,
-            1,
-            r,
-            m,
-        );
-    }
-    let n = BATCH * CHUNK;
-    let target: Vec<f32> = (0..n * POSE_VALUES)
-        .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
+    let config = TrainConfig {
+        epochs: 1,
+        max_steps: Some(steps + 1),
+        ..TrainConfig::default()
+    };
+    let frames = config.chunk_frames * (steps + 1);
+    let recordings: Vec<Recording> = (0..config.batch_size)
+        .map(|r| {
+            let first = (r * frames) % piece.len().saturating_sub(frames).max(1);
+            let poses = (0..frames)
+                .map(|f| {
+                    let values: Vec<f32> = (0..POSE_VALUES)
+                        .map(|v| {
+                            (((r * frames + f) * POSE_VALUES + v) * 7919 % 200) as f32 / 100.0 - 1.0
+                        })
+                        .collect();
+                    Pose::from_interleaved(&values)
+                })
+                .collect();
+            Recording {
+                name: format!("bench-{r}"),
+                frames: piece
+                    .iter()
+                    .cycle()
+                    .skip(first)
+                    .take(frames)
+                    .cloned()
+                    .collect(),
+                poses,
+                valid: vec![[true; JOINT_COUNT]; frames],
+            }
+        })
         .collect();
-    let mut optimizer = AdamConfig::new().init();
+    let mut timed: Option<(Instant, usize)> = None;
+    let mut frames_timed = 0usize;
     let mut elapsed = 0.0;
-    for step in 0..=steps {
-        let started = Instant::now();
-        let roll = Tensor::from_data(
-            TensorData::new(roll.clone(), [BATCH, 1, PITCHES, width]),
-            &device,
-        );
-        let metric = Tensor::from_data(
-            TensorData::new(metric.clone(), [BATCH, 1, METRIC_ROWS, width]),
-            &device,
-        );
-        let (y, _) = net.forward_strips(roll, metric, CHUNK, None);
-        let target: Tensor<3> = Tensor::from_data(
-            TensorData::new(target.clone(), [BATCH, CHUNK, POSE_VALUES]),
-            &device,
-        );
-        let loss = (y - target).abs().sum_dim(2).mean();
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optimizer.step(1e-3, net, grads);
-        if step > 0 {
-            elapsed += started.elapsed().as_secs_f64();
-        }
+    let result = train(
+        None,
+        ModelConfig::default(),
+        &recordings,
+        &config,
+        None,
+        &mut |event| {
+            if let TrainEvent::Step { step, .. } = event {
+                match timed {
+                    None => timed = Some((Instant::now(), *step)),
+                    Some((started, first)) => {
+                        elapsed = started.elapsed().as_secs_f64();
+                        frames_timed = (step - first) * config.batch_size * config.chunk_frames;
+                    }
+                }
+            }
+        },
+    );
+    match result {
+        Ok(_) if elapsed > 0.0 => frames_timed as f64 / elapsed,
+        _ => f64::NAN,
     }
-    (steps * n) as f64 / elapsed
 }
 
 /// Peak resident memory in MB (2^20 bytes) of `exe generate midi --out <temp>.json`, and the

@@ -16,6 +16,7 @@
 //! | [`training`] | training data sets and the trainer |
 //! | [`eval`] | evaluation like the paper: ASAP discovery, leave-one-piece-out, reports |
 //! | [`io`] | files: motion formats in and out |
+//! | [`hostile`] | generators of malformed input and the fuzz cases the readers must refuse cleanly |
 //! | `render` | videos of the skeleton over the piano roll (feature `cli`) |
 //! | [`skeleton`], [`body`], [`smooth`] | the 2-D skeleton and image plane, the 3-D body, smoothing |
 //! | [`bench`] | the performance benchmark (`pianist bench`) |
@@ -54,6 +55,7 @@ pub mod bench;
 pub mod body;
 pub mod eval;
 pub mod generate;
+pub mod hostile;
 pub mod input;
 pub mod io;
 pub mod live;

@@ -13,6 +13,17 @@ fn pianist(args: &[&str]) -> Output {
         .expect("the pianist binary runs")
 }
 
+/// Runs `pianist` and asserts that it succeeded, showing its stderr when it did not.
+fn pianist_ok(args: &[&str]) -> Output {
+    let out = pianist(args);
+    assert!(
+        out.status.success(),
+        "pianist {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// A small MIDI file from the built-in composer.
 fn example_midi(dir: &Path, seconds: f64) -> PathBuf {
     let piece = pianist_core::synthesis::compose::compose(5, seconds);
@@ -76,12 +87,7 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     let perf = pianist_core::input::midi::read_midi_file(&midi, Default::default()).unwrap();
     let frames = perf.frame_count();
     let json = dir.path().join("out.json");
-    let out = pianist(&["generate", s(&midi), "--out", s(&json)]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    pianist_ok(&["generate", s(&midi), "--out", s(&json)]);
     let clip = read_motion_json(&json).unwrap();
     assert_eq!(clip.frames.len(), frames);
     assert!(clip
@@ -91,7 +97,7 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     assert!((clip.frames[30].time_s - 1.0).abs() < 1e-9);
 
     let csv = dir.path().join("out.csv");
-    let out = pianist(&[
+    pianist_ok(&[
         "generate",
         s(&midi),
         "--generator",
@@ -101,17 +107,12 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
         "--out",
         s(&csv),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let text = std::fs::read_to_string(&csv).unwrap();
     assert!(text.starts_with("index,time_s,beat,nose_x,nose_y"));
     assert_eq!(text.lines().count(), frames + 1);
 
     let jsonl = dir.path().join("out.jsonl");
-    let out = pianist(&[
+    pianist_ok(&[
         "generate",
         s(&midi),
         "--no-metric",
@@ -121,11 +122,6 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
         "--out",
         s(&jsonl),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert_eq!(read_motion_jsonl(&jsonl).unwrap().frames.len(), frames);
 }
 
@@ -143,12 +139,7 @@ fn compat_2019_writes_the_authors_frame_count_on_multitrack_files() {
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let midi = reference.join(format!("{name}.mid"));
         let out_file = dir.path().join(format!("{name}.json"));
-        let out = pianist(&["generate", s(&midi), "--compat-2019", "--out", s(&out_file)]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        pianist_ok(&["generate", s(&midi), "--compat-2019", "--out", s(&out_file)]);
         let clip = read_motion_json(&out_file).unwrap();
         assert_eq!(
             clip.frames.len() as u64,
@@ -161,12 +152,7 @@ fn compat_2019_writes_the_authors_frame_count_on_multitrack_files() {
 #[test]
 fn demo_writes_the_example_and_its_motion() {
     let dir = tempfile::tempdir().unwrap();
-    let out = pianist(&["demo", "--out-dir", s(dir.path())]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = pianist_ok(&["demo", "--out-dir", s(dir.path())]);
     let clip = read_motion_json(&dir.path().join("demo_motion.json")).unwrap();
     assert!(clip.frames.len() > 800);
     assert!(pianist_core::input::midi::read_midi_file(
@@ -206,25 +192,15 @@ fn train_a_few_steps_checkpoints_resumes_and_evaluates() {
         "--out",
         s(&model),
     ]);
-    let out = pianist(&first);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    pianist_ok(&first);
     assert!(model.exists() && ckpt.join("state.json").exists());
     assert!(model.with_extension("loss.csv").exists() && model.with_extension("loss.png").exists());
     let mut resume: Vec<&str> = args.to_vec();
     resume.extend(["--checkpoint-dir", s(&ckpt), "--out", s(&model)]);
-    let out = pianist(&resume);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    pianist_ok(&resume);
     let csv = std::fs::read_to_string(model.with_extension("loss.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "two epochs after resuming: {csv}");
-    let out = pianist(&[
+    let out = pianist_ok(&[
         "eval",
         "--model",
         s(&model),
@@ -235,11 +211,6 @@ fn train_a_few_steps_checkpoints_resumes_and_evaluates() {
         "--data-seed",
         "99",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("| **mean** |"), "{table}");
 }
@@ -495,7 +466,7 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
         dir.path().join("t.png"),
         dir.path().join("ref"),
     );
-    let out = pianist(&[
+    pianist_ok(&[
         "compare",
         s(&midis),
         "--a",
@@ -511,11 +482,6 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
         "--save-b",
         s(&saved),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let table = std::fs::read_to_string(&md).unwrap();
     assert!(
         table.contains("| mean Pearson r per coordinate with B |"),
@@ -536,7 +502,7 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
     // The saved reference gives the same figures.
     let json2 = dir.path().join("t2.json");
     let motion = format!("motion:{}", saved.display());
-    let out = pianist(&[
+    pianist_ok(&[
         "compare",
         s(&midis),
         "--a",
@@ -546,11 +512,6 @@ fn compare_writes_table_json_and_chart_and_reads_its_saved_reference() {
         "--json",
         s(&json2),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let again: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json2).unwrap()).unwrap();
     assert_eq!(again["overall"], report["overall"]);

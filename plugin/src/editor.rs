@@ -39,6 +39,7 @@ struct Fields {
     model_path: String,
     score_path: String,
     osc_target: String,
+    osc_prefix: String,
     export_path: String,
     jsonl_path: String,
 }
@@ -73,6 +74,7 @@ impl PianistEditor {
             model_path: read_setting(&p.model_path),
             score_path: read_setting(&p.score_path),
             osc_target: read_setting(&p.osc_target),
+            osc_prefix: read_setting(&p.osc_prefix),
             export_path: read_setting(&p.export_path),
             jsonl_path: read_setting(&p.jsonl_path),
         };
@@ -167,6 +169,13 @@ impl PianistEditor {
                 "host:port",
                 &mut self.fields.osc_target,
                 &p.osc_target,
+            );
+            path_row(
+                ui,
+                "OSC prefix",
+                "start of every address: /pianist, or /duet/left for one of two players",
+                &mut self.fields.osc_prefix,
+                &p.osc_prefix,
             );
             path_row(
                 ui,
@@ -270,9 +279,10 @@ impl PianistEditor {
                 ui,
                 "OSC",
                 format!(
-                    "{} sent to {}{}",
+                    "{} sent to {} as {}/...{}",
                     s.osc_sent.load(Ordering::Relaxed),
                     read_setting(&self.params.osc_target),
+                    read_setting(&self.params.osc_prefix),
                     if self.params.osc_enabled.value() {
                         ""
                     } else {

@@ -1,12 +1,14 @@
 //! OSC output over UDP (worker thread only).
 //!
-//! Per frame one time-tagged bundle:
-//! - `/pianist/skeleton i f f f*16`: frame index, host seconds, host quarter notes, then
+//! Every address starts with the instance's prefix (default `/pianist`, saved with the
+//! project), so the players of a duet can send to one port and a visuals patch tells them apart
+//! (`/duet/left/skeleton`, `/duet/right/skeleton`). Per frame one time-tagged bundle:
+//! - `PREFIX/skeleton i f f f*16`: frame index, host seconds, host quarter notes, then
 //!   `x0 y0 .. x7 y7` in image-plane coordinates scaled to 0..1 (x right, y down), OpenPose order;
-//! - `/pianist/joint/<name> f f` for each joint (`nose`, `neck`, `right_shoulder`, ...).
+//! - `PREFIX/joint/<name> f f` for each joint (`nose`, `neck`, `right_shoulder`, ...).
 //!
 //! About once a second, and whenever frames were dropped, a plain message
-//! `/pianist/status i i i f` = frames dropped by the audio thread, bundles sent, latency in
+//! `PREFIX/status i i i f` = frames dropped by the audio thread, bundles sent, latency in
 //! samples, mean engine time per frame in milliseconds.
 
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -15,12 +17,37 @@ use std::time::SystemTime;
 use pianist_core::skeleton::{ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
-/// Address of the whole-skeleton message.
-pub const SKELETON_ADDRESS: &str = "/pianist/skeleton";
-/// Prefix of the per-joint messages.
-pub const JOINT_ADDRESS_PREFIX: &str = "/pianist/joint/";
-/// Address of the status message.
-pub const STATUS_ADDRESS: &str = "/pianist/status";
+/// The address prefix of an instance that was not given another.
+pub const DEFAULT_OSC_PREFIX: &str = "/pianist";
+/// Address of the whole-skeleton message, after the prefix.
+pub const SKELETON_ADDRESS: &str = "/skeleton";
+/// Start of the per-joint messages' addresses, after the prefix.
+pub const JOINT_ADDRESS: &str = "/joint/";
+/// Address of the status message, after the prefix.
+pub const STATUS_ADDRESS: &str = "/status";
+
+/// Why `prefix` cannot start OSC addresses, or `None` when it can: one or more `/`-separated
+/// parts of printable ASCII without spaces or the characters OSC reserves for patterns
+/// (`#*,/?[]{}`), e.g. `/pianist` or `/duet/left`.
+pub fn osc_prefix_problem(prefix: &str) -> Option<&'static str> {
+    if !prefix.starts_with('/') {
+        return Some("must start with '/'");
+    }
+    if prefix.ends_with('/') {
+        return Some("must not end with '/'");
+    }
+    if prefix.split('/').skip(1).any(str::is_empty) {
+        return Some("has an empty part ('//')");
+    }
+    if prefix.len() > 128 {
+        return Some("is longer than 128 characters");
+    }
+    let allowed = |c: char| c.is_ascii_graphic() && !"#*,?[]{}".contains(c);
+    if !prefix.chars().all(allowed) {
+        return Some("may hold only printable ASCII without spaces or any of # * , ? [ ] { }");
+    }
+    None
+}
 
 /// Why OSC output is not working.
 #[derive(Debug, thiserror::Error)]
@@ -28,6 +55,14 @@ pub enum OscError {
     /// The target is not `host:port`.
     #[error("OSC target '{0}' is not host:port")]
     BadTarget(String),
+    /// The address prefix cannot start OSC addresses.
+    #[error("OSC prefix '{}' {reason}", prefix.escape_debug())]
+    BadPrefix {
+        /// The prefix as typed.
+        prefix: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
     /// Binding or sending failed.
     #[error("OSC to {target}: {source}")]
     Io {
@@ -61,13 +96,22 @@ pub struct OscSender {
     target_text: String,
     /// The bundle, rebuilt in place each frame.
     packet: OscPacket,
+    /// `PREFIX/status`.
+    status_address: String,
     /// Encoding buffer, reused.
     buffer: Vec<u8>,
 }
 
 impl OscSender {
-    /// Resolves `target` (`host:port`) and binds a local socket.
-    pub fn connect(target: &str) -> Result<Self, OscError> {
+    /// Resolves `target` (`host:port`) and binds a local socket; every address starts with
+    /// `prefix` ([`osc_prefix_problem`] says which are refused).
+    pub fn connect(target: &str, prefix: &str) -> Result<Self, OscError> {
+        if let Some(reason) = osc_prefix_problem(prefix) {
+            return Err(OscError::BadPrefix {
+                prefix: prefix.to_owned(),
+                reason,
+            });
+        }
         let addr = target
             .to_socket_addrs()
             .map_err(|_| OscError::BadTarget(target.to_owned()))?
@@ -86,12 +130,12 @@ impl OscSender {
         socket.set_nonblocking(true).map_err(io)?;
         let mut content = Vec::with_capacity(1 + JOINT_COUNT);
         content.push(OscPacket::Message(OscMessage {
-            addr: SKELETON_ADDRESS.to_owned(),
+            addr: format!("{prefix}{SKELETON_ADDRESS}"),
             args: vec![OscType::Int(0); 3 + 2 * JOINT_COUNT],
         }));
         for name in JOINT_NAMES {
             content.push(OscPacket::Message(OscMessage {
-                addr: format!("{JOINT_ADDRESS_PREFIX}{name}"),
+                addr: format!("{prefix}{JOINT_ADDRESS}{name}"),
                 args: vec![OscType::Float(0.0); 2],
             }));
         }
@@ -106,6 +150,7 @@ impl OscSender {
                 },
                 content,
             }),
+            status_address: format!("{prefix}{STATUS_ADDRESS}"),
             buffer: Vec::with_capacity(1024),
         })
     }
@@ -130,7 +175,7 @@ impl OscSender {
         inference_ms: f32,
     ) -> Result<(), OscError> {
         let status = OscPacket::Message(OscMessage {
-            addr: STATUS_ADDRESS.to_owned(),
+            addr: self.status_address.clone(),
             args: vec![
                 OscType::Int(dropped.min(i32::MAX as u64) as i32),
                 OscType::Int(sent.min(i32::MAX as u64) as i32),
@@ -207,7 +252,8 @@ mod tests {
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
             .unwrap();
-        let mut tx = OscSender::connect(&rx.local_addr().unwrap().to_string()).unwrap();
+        let mut tx =
+            OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
         let plane = ImagePlane::default();
         let pose = Pose::from_interleaved(&[
             360.0, 240.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 720.0, 480.0,
@@ -229,7 +275,7 @@ mod tests {
         let OscPacket::Message(skeleton) = &bundle.content[0] else {
             panic!()
         };
-        assert_eq!(skeleton.addr, SKELETON_ADDRESS);
+        assert_eq!(skeleton.addr, "/pianist/skeleton");
         assert_eq!(skeleton.args.len(), 19);
         assert_eq!(skeleton.args[0], OscType::Int(42));
         assert_eq!(skeleton.args[3], OscType::Float(0.5));
@@ -239,6 +285,62 @@ mod tests {
         };
         assert_eq!(wrist.addr, "/pianist/joint/left_wrist");
         assert_eq!(wrist.args, vec![OscType::Float(1.0), OscType::Float(1.0)]);
-        assert!(OscSender::connect("no port here").is_err());
+        assert!(OscSender::connect("no port here", DEFAULT_OSC_PREFIX).is_err());
+        tx.send_status(1, 2, 3, 4.0).unwrap();
+        let n = rx.recv(&mut buf).unwrap();
+        let (_, packet) = rosc::decoder::decode_udp(&buf[..n]).unwrap();
+        let OscPacket::Message(status) = packet else {
+            panic!("status is not a message")
+        };
+        assert_eq!(status.addr, "/pianist/status");
+    }
+
+    #[test]
+    fn a_prefix_names_every_address_and_bad_prefixes_are_refused() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+            .unwrap();
+        let target = rx.local_addr().unwrap().to_string();
+        let mut tx = OscSender::connect(&target, "/duet/left").unwrap();
+        let frame = OscFrame {
+            frame_index: 1,
+            host_time_s: 0.0,
+            host_beats: 0.0,
+            pose_px: Pose::default(),
+        };
+        tx.send_frame(&frame, &ImagePlane::default()).unwrap();
+        let mut buf = [0u8; 2048];
+        let n = rx.recv(&mut buf).unwrap();
+        let (_, OscPacket::Bundle(bundle)) = rosc::decoder::decode_udp(&buf[..n]).unwrap() else {
+            panic!("not a bundle")
+        };
+        let addrs: Vec<String> = bundle
+            .content
+            .iter()
+            .map(|p| match p {
+                OscPacket::Message(m) => m.addr.clone(),
+                OscPacket::Bundle(_) => panic!("nested bundle"),
+            })
+            .collect();
+        assert_eq!(addrs[0], "/duet/left/skeleton");
+        assert_eq!(addrs[1], "/duet/left/joint/nose");
+        assert!(addrs.iter().all(|a| a.starts_with("/duet/left/")));
+        for bad in [
+            "pianist",
+            "/pianist/",
+            "/a//b",
+            "/with space",
+            "/star*",
+            "/",
+            "",
+        ] {
+            let err = OscSender::connect(&target, bad).err();
+            assert!(
+                matches!(err, Some(OscError::BadPrefix { .. })),
+                "{bad:?} accepted"
+            );
+        }
+        assert!(osc_prefix_problem("/pianist").is_none());
+        assert!(osc_prefix_problem("/duet/left_2").is_none());
     }
 }

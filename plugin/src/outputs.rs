@@ -34,13 +34,14 @@ pub struct Outputs {
 }
 
 impl Outputs {
-    /// (Re)connects OSC to `target` when enabled, else closes it; errors go to the messages.
-    pub fn connect_osc(&mut self, target: &str, enabled: bool, shared: &Shared) {
+    /// (Re)connects OSC to `target` with addresses under `prefix` when enabled, else closes
+    /// it; errors go to the messages.
+    pub fn connect_osc(&mut self, target: &str, prefix: &str, enabled: bool, shared: &Shared) {
         self.osc = None;
         let mut messages = shared.messages();
         messages.osc_error.clear();
         if enabled {
-            match OscSender::connect(target.trim()) {
+            match OscSender::connect(target.trim(), prefix.trim()) {
                 Ok(sender) => self.osc = Some(sender),
                 Err(e) => messages.osc_error = e.to_string(),
             }
@@ -164,7 +165,7 @@ impl Outputs {
         }
     }
 
-    /// Sends `/pianist/status` with the counters of `shared` when OSC is connected; errors go
+    /// Sends `PREFIX/status` with the counters of `shared` when OSC is connected; errors go
     /// to the messages.
     pub fn send_status(&mut self, shared: &Shared) {
         let status = &shared.status;

@@ -5,6 +5,8 @@ use std::sync::{Arc, RwLock};
 
 use nice_plug::prelude::*;
 
+use crate::osc::DEFAULT_OSC_PREFIX;
+
 /// Default OSC destination.
 pub const DEFAULT_OSC_TARGET: &str = "127.0.0.1:9000";
 
@@ -76,6 +78,10 @@ pub struct PianistParams {
     /// OSC destination `host:port`.
     #[persist = "osc-target"]
     pub osc_target: Arc<RwLock<String>>,
+    /// Start of every OSC address of this instance (`/pianist`), so that several instances can
+    /// share one port.
+    #[persist = "osc-prefix"]
+    pub osc_prefix: Arc<RwLock<String>>,
     /// Where the export writes the arrangement's motion JSON.
     #[persist = "export-path"]
     pub export_path: Arc<RwLock<String>>,
@@ -105,6 +111,7 @@ impl Default for PianistParams {
             model_path: Arc::new(RwLock::new(String::new())),
             score_path: Arc::new(RwLock::new(String::new())),
             osc_target: Arc::new(RwLock::new(DEFAULT_OSC_TARGET.to_owned())),
+            osc_prefix: Arc::new(RwLock::new(DEFAULT_OSC_PREFIX.to_owned())),
             export_path: Arc::new(RwLock::new(String::new())),
             export_on_stop: Arc::new(AtomicBool::new(false)),
             jsonl_path: Arc::new(RwLock::new(String::new())),

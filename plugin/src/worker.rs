@@ -108,6 +108,7 @@ struct Applied {
     model_path: String,
     score_path: String,
     osc_target: String,
+    osc_prefix: String,
     osc_enabled: bool,
     jsonl_path: String,
     recording_jsonl: bool,
@@ -246,6 +247,7 @@ impl Worker {
             model_path: read_setting(&p.model_path),
             score_path: read_setting(&p.score_path),
             osc_target: read_setting(&p.osc_target),
+            osc_prefix: read_setting(&p.osc_prefix),
             osc_enabled: p.osc_enabled.value(),
             jsonl_path: read_setting(&p.jsonl_path),
             recording_jsonl: p.record.value(),
@@ -260,10 +262,15 @@ impl Worker {
         }
         if first
             || now.osc_target != self.applied.osc_target
+            || now.osc_prefix != self.applied.osc_prefix
             || now.osc_enabled != self.applied.osc_enabled
         {
-            self.outputs
-                .connect_osc(&now.osc_target, now.osc_enabled, &self.shared);
+            self.outputs.connect_osc(
+                &now.osc_target,
+                &now.osc_prefix,
+                now.osc_enabled,
+                &self.shared,
+            );
         }
         if first
             || now.jsonl_path != self.applied.jsonl_path
@@ -471,7 +478,7 @@ impl Worker {
         self.shared.repaint.request_repaint();
     }
 
-    /// Sends `/pianist/status`.
+    /// Sends `PREFIX/status`.
     fn send_status(&mut self) {
         self.frames_since_status = 0;
         let status = &self.shared.status;

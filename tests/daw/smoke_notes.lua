@@ -4,7 +4,7 @@ ardour {
 	category    = "Utility",
 	license     = "MIT",
 	author      = "Skeleton Pianist tests",
-	description = [[Test helper for tests/daw/ardour_vst3_smoke.sh: passes MIDI through and, while the transport rolls, plays a two-hand arpeggio (one note every 1/8 s, 0.1 s long, both hands).]]
+	description = [[Test helper for tests/tests/daw_ardour.rs: passes MIDI through and, while the transport rolls, plays a two-hand arpeggio (one note every 1/8 s, 0.1 s long, both hands).]]
 }
 
 function dsp_ioconfig ()

@@ -67,6 +67,7 @@ fn assert_events_match(got: &[(u64, Out)], want: &[(u64, Out)], what: &str) {
 
 fn assert_frames_sane(frames: &[SkeletonFrame]) {
     for f in frames {
+        assert_eq!(f.prefix, "/pianist", "the default address prefix");
         assert_eq!(f.coords.len(), 16);
         assert!(
             f.coords.iter().all(|v| v.is_finite()),
@@ -75,7 +76,7 @@ fn assert_frames_sane(frames: &[SkeletonFrame]) {
         );
         assert_eq!(
             f.joint_messages, 8,
-            "eight /pianist/joint messages per bundle"
+            "eight PREFIX/joint messages per bundle"
         );
         assert!(
             (f.time_s - f.frame_index as f32 / 30.0).abs() < 1e-3,
@@ -437,6 +438,69 @@ fn anticipation_mode_follows_a_score_with_no_latency() {
 }
 
 #[test]
+fn two_instances_on_one_port_are_told_apart_by_their_prefixes() {
+    let osc = OscListener::start();
+    let mut left = configured_plugin(&osc, "procedural", |s| {
+        set_field(s, "osc-prefix", json!("/duet/left"));
+    });
+    let mut right = configured_plugin(&osc, "procedural", |s| {
+        set_field(s, "osc-prefix", json!("/duet/right"));
+    });
+    let mut left_processor = left.activate(48_000.0, 512);
+    let mut right_processor = right.activate(48_000.0, 512);
+    // Both instances are active at once, each with its own worker sending to the one port;
+    // their audio runs one after the other (the test host has one audio thread per run).
+    let plan = TransportPlan::Playing {
+        start_s: 0.0,
+        loop_s: None,
+    };
+    left_processor.run(48_000, 512, plan, &[]);
+    right_processor.run(24_000, 512, plan, &[]);
+    let frames = osc.wait_for(|f| f.len() >= 45);
+    let frames = if frames.len() >= 45 {
+        osc.wait_quiet()
+    } else {
+        frames
+    };
+    let count = |prefix: &str| frames.iter().filter(|f| f.prefix == prefix).count();
+    assert_eq!(count("/duet/left"), 30, "one second from the left player");
+    assert_eq!(
+        count("/duet/right"),
+        15,
+        "half a second from the right player"
+    );
+    assert_eq!(count("/pianist"), 0, "no frame under the default prefix");
+    // Indices count within each player.
+    let left_indices: Vec<i32> = frames
+        .iter()
+        .filter(|f| f.prefix == "/duet/left")
+        .map(|f| f.frame_index)
+        .collect();
+    assert_eq!(left_indices, (0..30).collect::<Vec<i32>>());
+    let saved = left.state_json();
+    assert_eq!(saved["fields"]["osc-prefix"], json!("\"/duet/left\""));
+    left.deactivate(left_processor);
+    right.deactivate(right_processor);
+}
+
+#[test]
+fn a_bad_osc_prefix_sends_nothing() {
+    let osc = OscListener::start();
+    let mut plugin = configured_plugin(&osc, "procedural", |s| {
+        set_field(s, "osc-prefix", json!("no slash"));
+    });
+    let mut processor = plugin.activate(48_000.0, 512);
+    let plan = TransportPlan::Playing {
+        start_s: 0.0,
+        loop_s: None,
+    };
+    processor.run(24_000, 512, plan, &[]);
+    let frames = osc.wait_quiet();
+    assert!(frames.is_empty(), "{} frames sent", frames.len());
+    plugin.deactivate(processor);
+}
+
+#[test]
 fn state_round_trips_through_save_and_load() {
     let mut plugin = Plugin::load();
     let defaults = plugin.state_json();
@@ -458,6 +522,7 @@ fn state_round_trips_through_save_and_load() {
         set_field(s, "export-path", json!("/renders/take 1.json"));
         set_field(s, "export-on-stop", json!(true));
         set_field(s, "jsonl-path", json!("/renders/take 1.jsonl"));
+        set_field(s, "osc-prefix", json!("/duet/left"));
     });
     let saved = plugin.save_state();
     let first = plugin.state_json();

@@ -95,11 +95,20 @@ struct BeatArgs {
     /// Read only the first instrument, as the authors' code does.
     #[arg(long)]
     first_instrument: bool,
+    /// Longest piece accepted, in minutes (longer MIDI files are refused before any work).
+    #[arg(long, default_value_t = pianist_core::input::piece::DEFAULT_MAX_MINUTES)]
+    max_minutes: f64,
 }
 
 impl BeatArgs {
     fn options(&self) -> Result<PieceOptions> {
         let meter: Meter = self.meter.parse().map_err(anyhow::Error::msg)?;
+        if !(self.max_minutes.is_finite() && self.max_minutes > 0.0 && self.max_minutes <= 1440.0) {
+            bail!(
+                "--max-minutes {}: expected minutes between 0 and 1440",
+                self.max_minutes
+            );
+        }
         if let Some(bpm) = self.tempo {
             if !(bpm.is_finite() && bpm > 0.0 && bpm < 2000.0) {
                 bail!("--tempo {bpm}: expected beats per minute between 0 and 2000");
@@ -115,6 +124,7 @@ impl BeatArgs {
             constant_tempo: self.tempo.map(|bpm| (bpm, meter)),
             no_metric: self.no_metric,
             framing: Framing::default(),
+            max_minutes: self.max_minutes,
         })
     }
 }
@@ -176,8 +186,8 @@ enum Command {
         /// Timed streaming steps.
         #[arg(long, default_value_t = 5000)]
         stream_steps: usize,
-        /// Timed burn training steps of 16 chunks of 64 frames.
-        #[arg(long, default_value_t = 2)]
+        /// Timed steps of `train` (16 chunks of 64 frames each) after a warm-up step.
+        #[arg(long, default_value_t = 5)]
         train_steps: usize,
         /// The MIDI file of `peak_rss_mb` (this executable's `generate` run on it); default:
         /// the longest reference piece in ../shared/data, skipped when missing.
@@ -217,6 +227,9 @@ enum Command {
         /// Seconds to show (default: to the end of the motion).
         #[arg(long)]
         duration_s: Option<f64>,
+        /// Most video frames rendered (longer requests are refused before drawing).
+        #[arg(long, default_value_t = pianist_core::render::DEFAULT_MAX_RENDER_FRAMES)]
+        max_frames: usize,
         /// Output: OUT.gif, OUT.mp4, or a directory for PNG frames.
         #[arg(long, short)]
         out: PathBuf,
@@ -299,16 +312,46 @@ struct EvalArgs {
     lopo: eval_cmd::LopoArgs,
 }
 
+/// On SIGINT or SIGTERM, removes the temporary files being written and exits 128 + signal
+/// (130, 143), so an interrupted `generate` or `render` leaves no hidden `.NAME.XXXX.tmp`.
+fn remove_temp_files_on_signals() {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
+        return;
+    };
+    std::thread::spawn(move || {
+        if let Some(signal) = signals.forever().next() {
+            pianist_core::io::atomic::remove_live_temp_files();
+            std::process::exit(128 + signal);
+        }
+    });
+}
+
 fn main() -> ExitCode {
+    remove_temp_files_on_signals();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // One clear line: the chain of causes joined.
             let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("error: {}", dedup_chain(&chain));
+            // Bytes from files (ESC, newlines) are escaped so the line stays one printable line.
+            eprintln!("error: {}", printable(&dedup_chain(&chain)));
             ExitCode::FAILURE
         }
     }
+}
+
+/// `text` with control characters (ESC, newline, DEL ...) escaped as `\u{1b}`, `\n`.
+fn printable(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 /// Joins error causes, skipping a cause already contained in the message before it.
@@ -338,6 +381,8 @@ fn run(cli: Cli) -> Result<()> {
             out,
         } => {
             let format = MotionFormat::from_path(&out)?;
+            let model_file = model.strip_prefix("chainer:").unwrap_or(&model);
+            refuse_overwriting_inputs(&out, &[input.as_path(), Path::new(model_file)], &beats)?;
             let mut options = beats.options()?;
             if compat_2019 {
                 options.selection = TrackSelection::FirstInstrument;
@@ -405,7 +450,10 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Train(args) => run_train(args),
-        Command::Eval(args) if args.lopo.requested() => eval_cmd::run(&args.data, &args.lopo),
+        Command::Eval(args) if args.lopo.requested() => {
+            check_data_options(&args.data)?;
+            eval_cmd::run(&args.data, &args.lopo)
+        }
         Command::Eval(args) => run_eval(args),
         Command::Compare(args) => compare_cmd::run(&args),
         Command::Demo { out_dir } => run_demo(&out_dir),
@@ -431,6 +479,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::ImportChainer { input, out } => {
+            pianist_core::io::same_file::refuse_overwriting_inputs(&out, &[&input])?;
             let model = PianistModel::load_spec(&format!("chainer:{}", input.display()))?;
             model.save(&out)?;
             eprintln!(
@@ -450,8 +499,13 @@ fn run(cli: Cli) -> Result<()> {
             fps,
             start_s,
             duration_s,
+            max_frames,
             out,
         } => {
+            let mut inputs: Vec<&Path> = vec![motion.as_path(), midi.as_path()];
+            inputs.extend(compare.as_deref());
+            inputs.extend(background.as_deref());
+            refuse_overwriting_inputs(&out, &inputs, &beats)?;
             let piece = load_piece(&midi, &beats.options()?)?;
             let options = pianist_core::render::RenderOptions {
                 fps,
@@ -459,6 +513,7 @@ fn run(cli: Cli) -> Result<()> {
                 duration_s,
                 background,
                 progress: true,
+                max_frames,
                 ..Default::default()
             };
             eprintln!(
@@ -474,6 +529,20 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Refuses an output that is one of the inputs or the beat file (given or beside the MIDI).
+fn refuse_overwriting_inputs(out: &Path, inputs: &[&Path], beats: &BeatArgs) -> Result<()> {
+    let mut all: Vec<PathBuf> = inputs.iter().map(|p| p.to_path_buf()).collect();
+    all.extend(beats.beats.clone());
+    all.extend(
+        inputs
+            .iter()
+            .filter_map(|p| pianist_core::input::piece::sibling_annotations(p)),
+    );
+    let all: Vec<&Path> = all.iter().map(PathBuf::as_path).collect();
+    pianist_core::io::same_file::refuse_overwriting_inputs(out, &all)?;
+    Ok(())
 }
 
 /// The authors' pixels: computed in f32 and truncated toward zero.
@@ -539,6 +608,22 @@ fn load_data(
 }
 
 fn run_train(args: TrainArgs) -> Result<()> {
+    check_train_options(&args)?;
+    let mut inputs: Vec<PathBuf> = args.data.procedural_midi.clone();
+    for spec in &args.data.recordings {
+        if let Some((midi, motion)) = spec.split_once('=') {
+            inputs.push(midi.into());
+            inputs.push(motion.into());
+        }
+    }
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    for out in [
+        args.out.clone(),
+        args.out.with_extension("loss.csv"),
+        args.out.with_extension("loss.png"),
+    ] {
+        pianist_core::io::same_file::refuse_overwriting_inputs(&out, &inputs)?;
+    }
     let (recordings, norms) = load_data(&args.data)?;
     let frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
     eprintln!(
@@ -635,7 +720,44 @@ fn run_train(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// Longest synthetic piece accepted, in seconds (an hour).
+const MAX_SYNTHETIC_SECONDS: f64 = 3600.0;
+
+/// Checks the data and training options before any data is made or read.
+fn check_data_options(data: &DataArgs) -> Result<()> {
+    let s = data.synthetic_seconds;
+    if data.synthetic > 0 && !(1.0..=MAX_SYNTHETIC_SECONDS).contains(&s) {
+        bail!("--synthetic-seconds {s}: expected 1 to {MAX_SYNTHETIC_SECONDS} seconds");
+    }
+    if data.synthetic > 10_000 {
+        bail!(
+            "--synthetic {}: expected at most 10000 pieces",
+            data.synthetic
+        );
+    }
+    if !(data.min_confidence.is_finite() && (0.0..=1.0).contains(&data.min_confidence)) {
+        bail!("--min-confidence {}: expected 0 to 1", data.min_confidence);
+    }
+    Ok(())
+}
+
+/// The training options of the command line, checked like [`TrainConfig::validate`].
+fn check_train_options(args: &TrainArgs) -> Result<()> {
+    check_data_options(&args.data)?;
+    TrainConfig {
+        epochs: args.epochs,
+        joint_only_epochs: args.joint_only_epochs,
+        chunk_frames: args.chunk_frames,
+        batch_size: args.batch_size,
+        learning_rate: args.learning_rate,
+        ..Default::default()
+    }
+    .validate()?;
+    Ok(())
+}
+
 fn run_eval(args: EvalArgs) -> Result<()> {
+    check_data_options(&args.data)?;
     let model = PianistModel::load_spec(&args.model)?;
     let (recordings, _) = load_data(&args.data)?;
     let metric = if args.data.no_metric || !model.header.config.metric_branch {

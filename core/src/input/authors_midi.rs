@@ -139,12 +139,12 @@ pub fn first_instrument(smf: &Smf, tempo_map: &TempoMap) -> Option<FirstInstrume
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::input::midi::tests::smf_bytes;
+    use crate::hostile::smf_with;
 
     const END: [u8; 4] = [0x00, 0xFF, 0x2F, 0x00];
 
     fn read(tracks: &[Vec<u8>]) -> Option<FirstInstrument> {
-        let bytes = smf_bytes(1, [0x01, 0xE0], tracks);
+        let bytes = smf_with(1, [0x01, 0xE0], tracks);
         let smf = Smf::parse(&bytes).unwrap();
         let map = tempo_map(&smf, 480);
         first_instrument(&smf, &map)
@@ -239,7 +239,7 @@ mod tests {
             0x87, 0x40, 0x80, 60, 0, // 1440
         ];
         t1.extend(END);
-        let bytes = smf_bytes(1, [0x01, 0xE0], &[t0, t1]);
+        let bytes = smf_with(1, [0x01, 0xE0], &[t0, t1]);
         let smf = Smf::parse(&bytes).unwrap();
         let map = tempo_map(&smf, 480);
         assert_eq!(map.bpm_at(700), Some(60.0));

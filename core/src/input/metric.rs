@@ -132,6 +132,9 @@ pub fn read_asap_annotations(path: &Path) -> Result<Vec<Beat>, MetricError> {
     })
 }
 
+/// Latest beat time accepted in an annotation file (a day; pieces are capped far below).
+pub const MAX_BEAT_TIME_S: f64 = 86_400.0;
+
 /// Parses ASAP annotation text; errors are `(line, reason)`, line 0 = no beats.
 pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> {
     let mut beats: Vec<Beat> = Vec::new();
@@ -144,7 +147,10 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
         if fields.len() < 3 {
             return Err((
                 line_no,
-                format!("expected 'time<TAB>time<TAB>label', found '{line}'"),
+                format!(
+                    "expected 'time<TAB>time<TAB>label', found '{}'",
+                    line.escape_debug()
+                ),
             ));
         }
         let time_s: f64 = fields[0]
@@ -152,7 +158,21 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
             .parse()
             .ok()
             .filter(|t: &f64| t.is_finite() && *t >= 0.0)
-            .ok_or_else(|| (line_no, format!("'{}' is not a time in seconds", fields[0])))?;
+            .ok_or_else(|| {
+                (
+                    line_no,
+                    format!("'{}' is not a time in seconds", fields[0].escape_debug()),
+                )
+            })?;
+        if time_s != 0.0 && !time_s.is_normal() {
+            return Err((line_no, format!("time {time_s:e} s is subnormal")));
+        }
+        if time_s > MAX_BEAT_TIME_S {
+            return Err((
+                line_no,
+                format!("time {time_s} s is beyond {MAX_BEAT_TIME_S} s (a day)"),
+            ));
+        }
         let label = fields[2].trim().split(',').next().unwrap_or("");
         let kind = match label {
             "db" => BeatKind::Downbeat,
@@ -160,16 +180,24 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
             other => {
                 return Err((
                     line_no,
-                    format!("unknown beat label '{other}' (b, db or bR)"),
+                    format!(
+                        "unknown beat label '{}' (b, db or bR)",
+                        other.escape_debug()
+                    ),
                 ))
             }
         };
         if let Some(prev) = beats.last() {
-            if time_s < prev.time_s {
+            if time_s <= prev.time_s {
+                let how = if time_s == prev.time_s {
+                    "repeats"
+                } else {
+                    "goes backwards"
+                };
                 return Err((
                     line_no,
                     format!(
-                        "time {time_s} s goes backwards (previous beat at {} s)",
+                        "time {time_s} s {how} (previous beat at {} s): beat times must increase",
                         prev.time_s
                     ),
                 ));
@@ -183,9 +211,13 @@ pub fn parse_asap_annotations(text: &str) -> Result<Vec<Beat>, (usize, String)> 
     Ok(beats)
 }
 
+/// Most beats taken from a tempo map (two hours at 8,000 beats per minute); a file whose tempo
+/// map gives more has no usable beats.
+pub const MAX_TEMPO_MAP_BEATS: usize = 1_000_000;
+
 /// Beats from the MIDI file's tempo map and time signatures (4/4 where none is given).
 /// Bars start at each time signature; beats before the first one are pick-ups. `None` for
-/// SMPTE files, which have no musical time.
+/// SMPTE files, which have no musical time, and for more than [`MAX_TEMPO_MAP_BEATS`] beats.
 pub fn beats_from_tempo_map(performance: &Performance) -> Option<Vec<Beat>> {
     let tpq = performance.tempo_map.ticks_per_quarter? as u64;
     let end_tick = tick_at_seconds(
@@ -216,6 +248,9 @@ pub fn beats_from_tempo_map(performance: &Performance) -> Option<Vec<Beat>> {
         let mut pickups = Vec::new();
         let mut tick = first_tick as i64 - beat_ticks as i64;
         while tick >= 0 {
+            if pickups.len() >= MAX_TEMPO_MAP_BEATS {
+                return None;
+            }
             pickups.push(tick as u64);
             tick -= beat_ticks as i64;
         }
@@ -234,6 +269,9 @@ pub fn beats_from_tempo_map(performance: &Performance) -> Option<Vec<Beat>> {
         let step = beat_ticks(tpq, meter);
         let mut k = 0u64;
         while start + k * step < stop {
+            if beats.len() >= MAX_TEMPO_MAP_BEATS {
+                return None;
+            }
             let tick = start + k * step;
             let kind = if k % per_bar as u64 == 0 {
                 BeatKind::Downbeat
@@ -337,7 +375,8 @@ pub fn beat_position_at(beats: &[Beat], time_s: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::input::midi::{parse_midi, tests::smf_bytes, TrackSelection};
+    use crate::hostile::smf_with;
+    use crate::input::midi::{parse_midi, TrackSelection};
 
     #[test]
     fn asap_annotations_parse_labels_and_extras() {
@@ -363,6 +402,24 @@ mod tests {
         assert_eq!(err.0, 2);
         assert!(err.1.contains("backwards"));
         assert_eq!(parse_asap_annotations("\n\n").unwrap_err().0, 0);
+    }
+
+    #[test]
+    fn asap_annotations_reject_repeated_subnormal_and_absurd_times() {
+        let err = parse_asap_annotations("0.0\t0.0\tdb\n1.0\t1.0\tb\n1.0\t1.0\tb\n").unwrap_err();
+        assert_eq!(err.0, 3);
+        assert!(err.1.contains("repeats"), "{}", err.1);
+        let err = parse_asap_annotations("0.0\t0.0\tdb\n5e-324\t0\tb\n").unwrap_err();
+        assert_eq!(err.0, 2);
+        assert!(err.1.contains("subnormal"), "{}", err.1);
+        for absurd in ["1e308", "1e300", "86401"] {
+            let err = parse_asap_annotations(&format!("0.5\t0\tdb\n{absurd}\t0\tb\n")).unwrap_err();
+            assert_eq!(err.0, 2, "{absurd}");
+            assert!(err.1.contains("beyond"), "{}", err.1);
+        }
+        assert!(parse_asap_annotations("0.0\t0.0\tdb\n86400\t0\tb\n").is_ok());
+        let err = parse_asap_annotations("0.0\t0.0\tx\x1b[2J\n").unwrap_err();
+        assert!(!err.1.contains('\x1b'), "{}", err.1);
     }
 
     #[test]
@@ -401,7 +458,7 @@ mod tests {
         t.extend([
             0x00, 0x90, 60, 100, 0xA5, 0x40, 0x80, 60, 0, 0x00, 0xFF, 0x2F, 0x00,
         ]);
-        let p = parse_midi(&smf_bytes(1, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
+        let p = parse_midi(&smf_with(1, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
         let beats = beats_from_tempo_map(&p).unwrap();
         assert_eq!(
             beats[0],

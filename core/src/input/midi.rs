@@ -530,22 +530,7 @@ fn sort_notes(notes: &mut [Note]) {
 pub(crate) mod tests {
     use super::*;
 
-    /// Builds a MIDI file from raw track bytes (each without the MTrk header).
-    pub(crate) fn smf_bytes(format: u16, division: [u8; 2], tracks: &[Vec<u8>]) -> Vec<u8> {
-        let mut out = b"MThd".to_vec();
-        out.extend_from_slice(&6u32.to_be_bytes());
-        out.extend_from_slice(&format.to_be_bytes());
-        out.extend_from_slice(&(tracks.len() as u16).to_be_bytes());
-        out.extend_from_slice(&division);
-        for t in tracks {
-            out.extend_from_slice(b"MTrk");
-            out.extend_from_slice(&(t.len() as u32).to_be_bytes());
-            out.extend_from_slice(t);
-        }
-        out
-    }
-
-    const END: [u8; 4] = [0x00, 0xFF, 0x2F, 0x00];
+    use crate::hostile::{smf_with, END_OF_TRACK as END};
 
     #[test]
     fn running_status_and_velocity_zero_note_off() {
@@ -554,7 +539,7 @@ pub(crate) mod tests {
             0x00, 0x90, 60, 100, 0x83, 0x60, 60, 0, 0x00, 64, 90, 0x83, 0x60, 64, 0,
         ];
         t.extend(END);
-        let p = parse_midi(&smf_bytes(0, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
+        let p = parse_midi(&smf_with(0, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
         assert_eq!(p.notes.len(), 2);
         assert_eq!(
             (p.notes[0].pitch, p.notes[0].onset_s, p.notes[0].offset_s),
@@ -574,7 +559,7 @@ pub(crate) mod tests {
         t0.extend(END);
         let mut t1 = vec![0x87, 0x40, 0x91, 67, 80, 0x83, 0x60, 0x81, 67, 0];
         t1.extend(END);
-        let p = parse_midi(&smf_bytes(1, [0x01, 0xE0], &[t0, t1]), TrackSelection::All).unwrap();
+        let p = parse_midi(&smf_with(1, [0x01, 0xE0], &[t0, t1]), TrackSelection::All).unwrap();
         let n = p.notes[0];
         // Onset at tick 960: 0.5 s + 1 quarter at 1 s = 1.5 s; offset 1 quarter later.
         assert!((n.onset_s - 1.5).abs() < 1e-12 && (n.offset_s - 2.5).abs() < 1e-12);
@@ -588,7 +573,7 @@ pub(crate) mod tests {
             0x00, 0x90, 60, 100, 0x81, 0x70, 0x90, 60, 50, 0x81, 0x70, 0x80, 60, 0,
         ];
         t.extend(END);
-        let p = parse_midi(&smf_bytes(0, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
+        let p = parse_midi(&smf_with(0, [0x01, 0xE0], &[t]), TrackSelection::All).unwrap();
         assert_eq!(p.notes.len(), 2);
         assert_eq!((p.notes[0].onset_s, p.notes[0].offset_s), (0.0, 0.25));
         assert_eq!(
@@ -602,7 +587,7 @@ pub(crate) mod tests {
         // 25 fps x 40 subframes = 1000 ticks per second.
         let mut t = vec![0x00, 0x90, 60, 100, 0x87, 0x68, 0x80, 60, 0];
         t.extend(END);
-        let p = parse_midi(&smf_bytes(0, [0xE7, 40], &[t]), TrackSelection::All).unwrap();
+        let p = parse_midi(&smf_with(0, [0xE7, 40], &[t]), TrackSelection::All).unwrap();
         assert!((p.notes[0].offset_s - 1.0).abs() < 1e-12);
     }
 
@@ -614,7 +599,7 @@ pub(crate) mod tests {
         t1.extend(END);
         let mut t2 = vec![0x00, 0x91, 72, 100, 0x83, 0x60, 0x81, 72, 0];
         t2.extend(END);
-        let bytes = smf_bytes(1, [0x01, 0xE0], &[t1, t2]);
+        let bytes = smf_with(1, [0x01, 0xE0], &[t1, t2]);
         let all = parse_midi(&bytes, TrackSelection::All).unwrap();
         assert_eq!(all.notes.len(), 2);
         assert_eq!(all.sustain.len(), 2);
@@ -653,14 +638,14 @@ pub(crate) mod tests {
         assert!(parse_midi(b"garbage bytes that are not midi", TrackSelection::All).is_err());
         let mut t = vec![0x00, 0x90, 60, 100, 0x83, 0x60, 0x80, 60, 0];
         t.extend(END);
-        let bytes = smf_bytes(0, [0x01, 0xE0], &[t]);
+        let bytes = smf_with(0, [0x01, 0xE0], &[t]);
         for cut in 1..bytes.len() {
             assert!(
                 parse_midi(&bytes[..cut], TrackSelection::All).is_err(),
                 "cut at {cut}"
             );
         }
-        let empty = smf_bytes(0, [0x01, 0xE0], &[END.to_vec()]);
+        let empty = smf_with(0, [0x01, 0xE0], &[END.to_vec()]);
         assert!(matches!(
             parse_midi(&empty, TrackSelection::All),
             Err(MidiError::NoNotes { .. })
@@ -668,7 +653,7 @@ pub(crate) mod tests {
         // Random bytes behind a valid header never panic.
         let mut rng = 12345u64;
         for _ in 0..200 {
-            let mut junk = smf_bytes(0, [0x01, 0xE0], &[vec![0; 64]]);
+            let mut junk = smf_with(0, [0x01, 0xE0], &[vec![0; 64]]);
             for b in junk.iter_mut().skip(22) {
                 rng = rng
                     .wrapping_mul(6364136223846793005)

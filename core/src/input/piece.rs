@@ -49,8 +49,12 @@ impl std::fmt::Display for BeatSource {
     }
 }
 
+/// The longest piece read by default, in minutes (2 hours): longer files are refused before
+/// anything is allocated per frame or per beat (raise it with [`PieceOptions::max_minutes`]).
+pub const DEFAULT_MAX_MINUTES: f64 = 120.0;
+
 /// How to read a piece.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct PieceOptions {
     /// Which MIDI tracks to read.
     pub selection: TrackSelection,
@@ -63,6 +67,21 @@ pub struct PieceOptions {
     pub no_metric: bool,
     /// How notes become frames (the authors' rule for `--compat-2019`).
     pub framing: Framing,
+    /// Longest piece accepted, in minutes ([`DEFAULT_MAX_MINUTES`] by default).
+    pub max_minutes: f64,
+}
+
+impl Default for PieceOptions {
+    fn default() -> Self {
+        PieceOptions {
+            selection: TrackSelection::default(),
+            beats_file: None,
+            constant_tempo: None,
+            no_metric: false,
+            framing: Framing::default(),
+            max_minutes: DEFAULT_MAX_MINUTES,
+        }
+    }
 }
 
 /// Why a piece could not be read.
@@ -74,6 +93,43 @@ pub enum PieceError {
     /// The beat annotations failed.
     #[error(transparent)]
     Beats(#[from] MetricError),
+    /// The piece (its notes, tempo map or time signatures) runs past the maximum length.
+    #[error("{path}: the piece runs {minutes:.1} min, longer than the maximum of {max_minutes} min (raise it with --max-minutes)")]
+    TooLong {
+        /// The MIDI file.
+        path: PathBuf,
+        /// Length found, in minutes (the latest note end, tempo or meter event).
+        minutes: f64,
+        /// The limit in force.
+        max_minutes: f64,
+    },
+}
+
+/// Refuses a performance longer than `max_minutes`, before per-frame or per-beat allocation.
+pub fn check_length(
+    path: &Path,
+    performance: &Performance,
+    max_minutes: f64,
+) -> Result<(), PieceError> {
+    let latest_s = performance
+        .notes
+        .iter()
+        .map(|n| n.offset_s)
+        .chain(performance.time_signatures.iter().map(|t| t.time_s))
+        .chain(std::iter::once(performance.end_s))
+        .fold(
+            0.0_f64,
+            |a, b| if b.is_nan() { f64::INFINITY } else { a.max(b) },
+        );
+    let minutes = latest_s / 60.0;
+    if minutes.is_finite() && minutes <= max_minutes {
+        return Ok(());
+    }
+    Err(PieceError::TooLong {
+        path: path.to_owned(),
+        minutes,
+        max_minutes,
+    })
 }
 
 /// A piece ready to run.
@@ -116,6 +172,7 @@ pub fn sibling_annotations(midi: &Path) -> Option<PathBuf> {
 /// a constant tempo when given, else the MIDI tempo map; none with `no_metric`.
 pub fn load_piece(midi: &Path, options: &PieceOptions) -> Result<Piece, PieceError> {
     let performance = read_midi_file(midi, options.selection)?;
+    check_length(midi, &performance, options.max_minutes)?;
     let annotations = options
         .beats_file
         .clone()
@@ -202,5 +259,40 @@ impl Piece {
             })
             .collect();
         clip
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hostile::{maximal_delta_midi, note_after_hours};
+
+    #[test]
+    fn pieces_past_the_maximum_length_are_refused_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, bytes) in [
+            ("maximal.mid", maximal_delta_midi()),
+            ("day.mid", note_after_hours(24.0)),
+            ("three_hours.mid", note_after_hours(3.0)),
+        ] {
+            let path = dir.path().join(name);
+            std::fs::write(&path, bytes).unwrap();
+            let err = load_piece(&path, &PieceOptions::default()).unwrap_err();
+            assert!(matches!(err, PieceError::TooLong { .. }), "{err}");
+            let text = err.to_string();
+            assert!(
+                text.contains(name) && text.contains("--max-minutes"),
+                "{text}"
+            );
+        }
+        let path = dir.path().join("hour.mid");
+        std::fs::write(&path, note_after_hours(1.0)).unwrap();
+        let piece = load_piece(&path, &PieceOptions::default()).unwrap();
+        assert_eq!(piece.frames.len(), piece.performance.frame_count());
+        let options = PieceOptions {
+            max_minutes: 30.0,
+            ..Default::default()
+        };
+        assert!(load_piece(&path, &options).is_err());
     }
 }

@@ -4,6 +4,44 @@
 use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// Temporary files being written right now, for a signal handler to remove on SIGINT/SIGTERM.
+static LIVE_TEMP_FILES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+/// A temporary file listed for [`remove_live_temp_files`] while this guard lives.
+#[derive(Debug)]
+pub struct TempRegistration(PathBuf);
+
+impl TempRegistration {
+    /// Lists `path` until the guard is dropped (after the file was persisted or removed).
+    pub fn new(path: &Path) -> Self {
+        if let Ok(mut live) = LIVE_TEMP_FILES.lock() {
+            live.push(path.to_owned());
+        }
+        TempRegistration(path.to_owned())
+    }
+}
+
+impl Drop for TempRegistration {
+    fn drop(&mut self) {
+        if let Ok(mut live) = LIVE_TEMP_FILES.lock() {
+            if let Some(i) = live.iter().rposition(|p| *p == self.0) {
+                live.swap_remove(i);
+            }
+        }
+    }
+}
+
+/// Removes every temporary file being written (for a SIGINT/SIGTERM handler, which then exits).
+/// Returns how many were removed.
+pub fn remove_live_temp_files() -> usize {
+    let live = match LIVE_TEMP_FILES.lock() {
+        Ok(live) => live,
+        Err(poisoned) => poisoned.into_inner(),
+    };
+    live.iter().filter(|p| fs::remove_file(p).is_ok()).count()
+}
 
 /// Why a file could not be written; any old file at `path` is unchanged.
 #[derive(Debug, thiserror::Error)]
@@ -72,6 +110,7 @@ pub fn write_atomically(
             format!("cannot create a file in {}: {cause}", dir.display()),
         ))
     })?;
+    let _listed = TempRegistration::new(tmp.path());
     if let Ok(meta) = fs::metadata(path) {
         // Best effort: a failure here still leaves a correct file.
         let _ = tmp.as_file().set_permissions(meta.permissions());

@@ -3,3 +3,4 @@
 
 pub mod atomic;
 pub mod motion;
+pub mod same_file;

@@ -16,6 +16,46 @@ use crate::network::file::{ModelError, ModelHeader, PianistModel, MODEL_FORMAT_V
 use crate::network::model::{default_device, ModelConfig};
 use crate::skeleton::ImagePlane;
 
+/// Most values one npy array of a model.npz may declare (4 Mi, far above the authors' largest
+/// array): a larger header is refused before its data is unpacked.
+pub const MAX_NPY_VALUES: u64 = 1 << 22;
+
+/// What is wrong with the shape an npy header declares (more than [`MAX_NPY_VALUES`] values,
+/// or a product that overflows), read from the header text alone; `None` when it is fine or
+/// not readable here (the npy reader then reports it).
+fn npy_shape_problem(reader: &mut impl std::io::Read) -> Option<String> {
+    let mut start = [0u8; 12];
+    reader.read_exact(&mut start[..10]).ok()?;
+    if &start[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    let len = if start[6] == 1 {
+        u16::from_le_bytes([start[8], start[9]]) as usize
+    } else {
+        reader.read_exact(&mut start[10..12]).ok()?;
+        u32::from_le_bytes([start[8], start[9], start[10], start[11]]) as usize
+    };
+    if len > 1 << 16 {
+        return Some(format!("npy header of {len} bytes"));
+    }
+    let mut text = vec![0u8; len];
+    reader.read_exact(&mut text).ok()?;
+    let text = String::from_utf8_lossy(&text);
+    let after = &text[text.find("'shape'")? + 7..];
+    let dims = &after[after.find('(')? + 1..after.find(')')?];
+    let mut count: Option<u64> = Some(1);
+    for d in dims.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+        let d: u64 = d.trim_end_matches('L').parse().ok()?;
+        count = count.and_then(|c| c.checked_mul(d));
+    }
+    match count {
+        Some(n) if n <= MAX_NPY_VALUES => None,
+        _ => Some(format!(
+            "shape ({dims}) declares more than {MAX_NPY_VALUES} values"
+        )),
+    }
+}
+
 /// Arrays of an npz archive by name, as flat f32 with their shapes.
 struct Arrays {
     origin: String,
@@ -38,17 +78,63 @@ impl Arrays {
         let names: Vec<String> = npz.array_names().map(str::to_owned).collect();
         let mut arrays = HashMap::new();
         for name in names {
+            // The shape is checked on the raw header first: the npy reader multiplies it out
+            // unchecked.
+            if let Ok(mut entry) = npz.zip_archive().by_name(&format!("{name}.npy")) {
+                if let Some(problem) = npy_shape_problem(&mut entry) {
+                    return Err(format(format!(
+                        "array '{}': {problem}",
+                        name.escape_debug()
+                    )));
+                }
+            }
             let Some(npy) = npz
                 .by_name(&name)
                 .map_err(|e| format(format!("array '{name}': {e}")))?
             else {
                 continue;
             };
-            let shape = npy.shape().to_vec();
-            // Counters such as `bn_1/N` are integers; only float arrays are weights.
-            if let Ok(values) = npy.into_vec::<f32>() {
-                arrays.insert(name, (shape, values));
+            // Everything is checked on the npy header before the data is unpacked.
+            let header = npy.header().clone();
+            let shape = header.shape().to_vec();
+            let shown = name.escape_debug().to_string();
+            // Counters such as `bn_1/N` are integers; only f32 arrays are weights.
+            let is_f32 = matches!(header.dtype(), npyz::DType::Plain(t)
+                if t.type_char() == npyz::TypeChar::Float && t.size_field() == 4);
+            if !is_f32 {
+                continue;
             }
+            let count = shape
+                .iter()
+                .try_fold(1u64, |n, &d| n.checked_mul(d))
+                .filter(|&n| n <= MAX_NPY_VALUES)
+                .ok_or_else(|| {
+                    format(format!(
+                        "array '{shown}' has shape {shape:?}, more than {MAX_NPY_VALUES} values"
+                    ))
+                })?;
+            if header.order() == npyz::Order::Fortran
+                && shape.iter().filter(|&&d| d > 1).count() > 1
+            {
+                return Err(format(format!(
+                    "array '{shown}' is stored in Fortran order; the authors' arrays are in C order"
+                )));
+            }
+            let values = npy
+                .into_vec::<f32>()
+                .map_err(|e| format(format!("array '{shown}': {e}")))?;
+            if values.len() as u64 != count {
+                return Err(format(format!(
+                    "array '{shown}' holds {} values, its header says {count}",
+                    values.len()
+                )));
+            }
+            if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
+                return Err(format(format!(
+                    "array '{shown}' holds a non-finite weight ({bad})"
+                )));
+            }
+            arrays.insert(name, (shape, values));
         }
         Ok(Arrays { origin, arrays })
     }

@@ -77,6 +77,63 @@ pub enum ModelError {
     },
 }
 
+/// Checks a SafeTensors file's tensors against the network `config` describes before any of it
+/// is allocated: enough values in all, and every weight finite.
+fn check_tensors(bytes: &[u8], config: &ModelConfig) -> Result<(), String> {
+    let tensors = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| format!("not a SafeTensors file ({e})"))?;
+    let present: u64 = tensors
+        .tensors()
+        .iter()
+        .map(|(_, t)| t.shape().iter().map(|&d| d as u64).product::<u64>())
+        .sum();
+    let needed = config
+        .parameter_count()
+        .ok_or("the header's layer sizes overflow the parameter count")?;
+    if needed > present {
+        return Err(format!(
+            "the header describes {needed} parameters but the file holds {present} values"
+        ));
+    }
+    check_finite_tensors(&tensors)
+}
+
+/// Fails when a float tensor of SafeTensors bytes holds NaN or infinity.
+fn check_finite(bytes: &[u8]) -> Result<(), String> {
+    let tensors = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| format!("not a SafeTensors file ({e})"))?;
+    check_finite_tensors(&tensors)
+}
+
+fn check_finite_tensors(tensors: &safetensors::SafeTensors<'_>) -> Result<(), String> {
+    use safetensors::Dtype;
+    for (name, t) in tensors.tensors() {
+        let bad = match t.dtype() {
+            Dtype::F32 => t
+                .data()
+                .chunks_exact(4)
+                .filter(|c| !f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite())
+                .count(),
+            Dtype::F64 => t
+                .data()
+                .chunks_exact(8)
+                .filter(|c| {
+                    !f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])
+                        .is_finite()
+                })
+                .count(),
+            _ => 0,
+        };
+        if bad > 0 {
+            return Err(format!(
+                "tensor '{}' holds {bad} non-finite values (NaN or infinity)",
+                name.escape_debug()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A network with its header, ready to run.
 #[derive(Clone, Debug)]
 pub struct PianistModel {
@@ -169,6 +226,7 @@ impl PianistModel {
             )));
         }
         header.config.validate().map_err(format)?;
+        check_tensors(bytes, &header.config).map_err(format)?;
         let device = default_device();
         let mut net = header.config.init(&device);
         let mut store = SafetensorsStore::from_bytes(Some(bytes.to_vec())).validate(true);
@@ -205,6 +263,7 @@ impl PianistModel {
             reason,
         };
         let bytes = self.to_bytes().map_err(write_error)?;
+        check_finite(&bytes).map_err(write_error)?;
         crate::io::atomic::write_atomically(path, |w| w.write_all(&bytes))
             .map_err(|e| write_error(e.to_string()))
     }
@@ -225,6 +284,54 @@ mod tests {
     use super::*;
     use crate::input::window::{METRIC_LEN, ROLL_LEN};
     use crate::network::model::{metric_tensor, roll_tensor, to_vec};
+
+    #[test]
+    fn parameter_count_matches_the_tensors_of_real_models() {
+        for bytes in [
+            EMBEDDED_DEFAULT.to_vec(),
+            PianistModel::new(
+                ModelConfig {
+                    metric_branch: false,
+                    roll_channels: 2,
+                    ..Default::default()
+                },
+                &default_device(),
+            )
+            .to_bytes()
+            .unwrap(),
+        ] {
+            let model = PianistModel::from_bytes(&bytes, "test").unwrap();
+            let tensors = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+            let present: u64 = tensors
+                .tensors()
+                .iter()
+                .map(|(_, t)| t.shape().iter().map(|&d| d as u64).product::<u64>())
+                .sum();
+            assert_eq!(model.header.config.parameter_count(), Some(present));
+        }
+    }
+
+    #[test]
+    fn nan_weights_are_refused_on_load_and_save() {
+        let mut bytes = EMBEDDED_DEFAULT.to_vec();
+        let n = bytes.len();
+        bytes[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+        let err = PianistModel::from_bytes(&bytes, "nan.safetensors").unwrap_err();
+        assert!(err.to_string().contains("nan.safetensors"), "{err}");
+        assert!(err.to_string().contains("non-finite"), "{err}");
+        let model = PianistModel::embedded_default();
+        let mut net = model.net.clone();
+        net.out.bias = net.out.bias.map(|b| b.map(|t| t.mul_scalar(f32::NAN)));
+        let broken = PianistModel {
+            net,
+            header: model.header.clone(),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.safetensors");
+        let err = broken.save(&path).unwrap_err();
+        assert!(err.to_string().contains("non-finite"), "{err}");
+        assert!(!path.exists());
+    }
 
     #[test]
     fn embedded_model_loads_and_gives_finite_output() {

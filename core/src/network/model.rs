@@ -22,16 +22,44 @@ use crate::skeleton::POSE_VALUES;
 /// initialization takes this lock (tests initialize networks on parallel threads).
 static INIT_DRAWS: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-/// The device tensors run on: burn's Flex CPU backend with the `flex` feature, else NdArray.
+/// Makes every lazy parameter draw its initial values now (see [`ModelConfig::init`]).
+struct DrawNow;
+
+impl burn::module::ModuleVisitor for DrawNow {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
+/// The device inference tensors run on (burn's NdArray CPU backend). Inference of the default
+/// network runs on `crate::network::fast` anyway; this is the burn path for the other configurations.
 pub fn default_device() -> Device {
+    #[allow(deprecated)] // NdArray is the backend this project was asked to default to.
+    Device::ndarray()
+}
+
+/// The device training runs on: burn's Flex CPU backend when the `flex` feature is on (the
+/// default build), else [`default_device`]. Flex trains several times faster than NdArray here:
+/// burn-ndarray's transposed convolution, the input gradient of the second convolution, is a
+/// direct loop over every input pixel and kernel tap, where Flex uses an im2col product
+/// (see the README's speed section for the profile). Training moves the model here and back.
+pub fn training_device() -> Device {
     #[cfg(feature = "flex")]
     {
         Device::flex()
     }
     #[cfg(not(feature = "flex"))]
     {
-        #[allow(deprecated)] // NdArray is the backend this project was asked to default to.
-        Device::ndarray()
+        default_device()
+    }
+}
+
+/// The backend of [`training_device`], for reports: `"flex"` or `"ndarray"`.
+pub fn training_backend_name() -> &'static str {
+    if cfg!(feature = "flex") {
+        "flex"
+    } else {
+        "ndarray"
     }
 }
 
@@ -84,6 +112,14 @@ impl Default for ModelConfig {
         }
     }
 }
+
+/// Largest channel, feature or hidden-unit count a model file may declare.
+pub const MAX_LAYER_SIZE: usize = 4096;
+
+/// Kernel of both piano-roll convolutions (pitches x frames).
+const ROLL_KERNEL: [usize; 2] = [5, 5];
+/// Kernel of the metric convolution (metric rows x frames).
+const METRIC_KERNEL: [usize; 2] = [3, 5];
 
 /// Output length of a ceil-mode pool over `len` (a window must start inside the input).
 fn ceil_pool_len(len: usize, kernel: usize) -> usize {
@@ -148,6 +184,22 @@ impl ModelConfig {
         {
             return Err("every layer size must be positive".into());
         }
+        if [
+            self.conv1_channels,
+            self.conv2_channels,
+            self.roll_features,
+            self.metric_channels,
+            self.metric_features,
+            self.lstm1_hidden,
+            self.lstm2_hidden,
+        ]
+        .iter()
+        .any(|&n| n > MAX_LAYER_SIZE)
+        {
+            return Err(format!(
+                "a layer size above {MAX_LAYER_SIZE} (channels, features or hidden units)"
+            ));
+        }
         if self.roll_channels > 4 || self.pool1.iter().chain(&self.pool2).any(|&p| p > 8) {
             return Err("roll channels above 4 or pools above 8 are not supported".into());
         }
@@ -157,6 +209,32 @@ impl ModelConfig {
             return Err("the first pool leaves too little for the second 5x5 convolution".into());
         }
         Ok(())
+    }
+
+    /// Number of values the network stores (weights, biases, BatchNorm statistics), `None`
+    /// on overflow: a file must hold at least this many before anything is allocated.
+    pub fn parameter_count(&self) -> Option<u64> {
+        let m = |a: usize, b: usize| (a as u64).checked_mul(b as u64);
+        let conv = |i: usize, o: usize, k: [usize; 2]| {
+            m(i, o)?
+                .checked_mul(k[0] as u64 * k[1] as u64)?
+                .checked_add(o as u64)
+        };
+        let linear = |i: usize, o: usize| m(i, o)?.checked_add(o as u64);
+        let lstm = |i: usize, h: usize| linear(i, h)?.checked_add(linear(h, h)?)?.checked_mul(4);
+        let bn = |c: usize| if self.batch_norm { m(c, 4) } else { Some(0) };
+        let mut total = conv(self.roll_channels, self.conv1_channels, ROLL_KERNEL)?;
+        total = total.checked_add(bn(self.conv1_channels)?)?;
+        total = total.checked_add(conv(self.conv1_channels, self.conv2_channels, ROLL_KERNEL)?)?;
+        total = total.checked_add(bn(self.conv2_channels)?)?;
+        total = total.checked_add(linear(self.roll_flat_len(), self.roll_features)?)?;
+        if self.metric_branch {
+            total = total.checked_add(conv(1, self.metric_channels, METRIC_KERNEL)?)?;
+            total = total.checked_add(linear(self.metric_flat_len(), self.metric_features)?)?;
+        }
+        total = total.checked_add(lstm(self.lstm_input(), self.lstm1_hidden)?)?;
+        total = total.checked_add(lstm(self.lstm1_hidden, self.lstm2_hidden)?)?;
+        total.checked_add(linear(self.lstm2_hidden, POSE_VALUES)?)
     }
 
     /// A network with freshly initialized weights.
@@ -177,23 +255,32 @@ impl ModelConfig {
         self.init_drawing(device)
     }
 
-    /// The initialization itself; callers hold [`INIT_DRAWS`].
+    /// The initialization itself; callers hold [`INIT_DRAWS`]. Burn's parameters are lazy (they
+    /// draw their values at the first access), so every parameter is touched here, under the
+    /// lock, before the network is handed out.
     fn init_drawing(&self, device: &Device) -> PianistNet {
+        let net = self.init_lazily(device);
+        net.visit(&mut DrawNow);
+        net
+    }
+
+    /// The network with lazy parameters that have not drawn their values yet.
+    fn init_lazily(&self, device: &Device) -> PianistNet {
         let conv = |i, o, k: [usize; 2]| Conv2dConfig::new([i, o], k).init(device);
         let bn = |c| BatchNormConfig::new(c).with_epsilon(2e-5).init(device);
         let pool = |k: [usize; 2]| MaxPool2dConfig::new(k).with_ceil_mode(true).init();
         let lstm = |i, h| LstmConfig::new(i, h, true).init(device);
         PianistNet {
-            conv1: conv(self.roll_channels, self.conv1_channels, [5, 5]),
+            conv1: conv(self.roll_channels, self.conv1_channels, ROLL_KERNEL),
             bn1: self.batch_norm.then(|| bn(self.conv1_channels)),
             pool1: pool(self.pool1),
-            conv2: conv(self.conv1_channels, self.conv2_channels, [5, 5]),
+            conv2: conv(self.conv1_channels, self.conv2_channels, ROLL_KERNEL),
             bn2: self.batch_norm.then(|| bn(self.conv2_channels)),
             pool2: pool(self.pool2),
             roll_fc: LinearConfig::new(self.roll_flat_len(), self.roll_features).init(device),
             metric_conv: self
                 .metric_branch
-                .then(|| conv(1, self.metric_channels, [3, 5])),
+                .then(|| conv(1, self.metric_channels, METRIC_KERNEL)),
             metric_pool: MaxPool2dConfig::new([1, 2]).init(),
             metric_fc: self.metric_branch.then(|| {
                 LinearConfig::new(self.metric_flat_len(), self.metric_features).init(device)

@@ -1,6 +1,15 @@
 //! The encoders: animated GIF, PNG frames, and MP4 through `ffmpeg` with the synthesized audio.
 
-use super::*;
+use std::ffi::{OsStr, OsString};
+use std::fs;
+use std::io::{self, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use super::scene::{to_rgb, Scene};
+use super::synth::write_wav;
+use super::{RenderError, AUDIO_SAMPLE_RATE, GIF_QUANTIZE_SPEED};
+use crate::io::atomic::write_atomically;
 
 /// A progress bar on a terminal, nothing otherwise.
 pub(super) struct Progress(Option<indicatif::ProgressBar>);
@@ -228,6 +237,7 @@ pub(super) fn write_mp4(
         .suffix(".wav")
         .tempfile()
         .map_err(|e| write_err(format!("cannot create the temporary audio file: {e}")))?;
+    let _wav_listed = crate::io::atomic::TempRegistration::new(wav.path());
     write_wav(wav.as_file_mut(), audio, AUDIO_SAMPLE_RATE)
         .map_err(|e| write_err(format!("cannot write the temporary audio file: {e}")))?;
 
@@ -244,6 +254,7 @@ pub(super) fn write_mp4(
     let video = builder
         .tempfile_in(dir)
         .map_err(|e| write_err(format!("cannot create a file in {}: {e}", dir.display())))?;
+    let _video_listed = crate::io::atomic::TempRegistration::new(video.path());
 
     let size = format!("{}x{}", scene.width(), scene.height());
     let mut child = Command::new(ffmpeg)

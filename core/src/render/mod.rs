@@ -9,34 +9,20 @@
 
 use std::ffi::{OsStr, OsString};
 use std::fmt;
-use std::fs;
-use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 
-use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
-use tiny_skia::{
-    Color, FillRule, FilterQuality, IntSize, LineCap, Paint, PathBuilder, Pixmap, PixmapPaint,
-    Rect, Stroke, Transform,
-};
-
-use crate::input::hands::{assign_hands, Hand};
-use crate::input::metric::{Beat, BeatKind};
-use crate::input::midi::{Note, PedalChange};
 use crate::input::piece::Piece;
-use crate::io::atomic::{write_atomically, AtomicWriteError};
+use crate::io::atomic::AtomicWriteError;
 use crate::io::motion::{read_motion_json, MotionClip, MotionError};
-use crate::skeleton::{joint, CoordFrame, ImagePlane, Pose, JOINT_COUNT, LIMBS};
 
 mod encode;
 mod scene;
 mod synth;
 
-use encode::*;
+use encode::{find_program, write_gif, write_mp4, write_png_frames, Progress};
+use scene::load_background;
 pub use scene::Scene;
-use scene::*;
 pub use synth::synthesize;
-use synth::*;
 
 /// Seconds of piano roll shown at once, the current time in the middle.
 pub const DEFAULT_ROLL_WINDOW_S: f64 = 5.0;
@@ -163,6 +149,9 @@ impl fmt::Display for OutputKind {
 /// How to render.
 #[derive(Clone, Debug)]
 pub struct RenderOptions {
+    /// Most video frames rendered ([`DEFAULT_MAX_RENDER_FRAMES`]); longer requests are refused
+    /// before any frame is drawn.
+    pub max_frames: usize,
     /// Output frames per second (motion is interpolated between its own frames).
     pub fps: f64,
     /// First second of the piece to show.
@@ -189,9 +178,13 @@ impl Default for RenderOptions {
             roll_window_s: DEFAULT_ROLL_WINDOW_S,
             ffmpeg: OsString::from("ffmpeg"),
             progress: false,
+            max_frames: DEFAULT_MAX_RENDER_FRAMES,
         }
     }
 }
+
+/// Default bound of the frames one render draws: two hours at 30 fps.
+pub const DEFAULT_MAX_RENDER_FRAMES: usize = 2 * 3600 * 30;
 
 /// One motion to draw, with the label shown over its panel in side-by-side mode.
 #[derive(Clone, Debug)]
@@ -319,7 +312,15 @@ fn render_with_path(
         Some(d) => d.min(end_s - options.start_s),
         None => end_s - options.start_s,
     };
-    let frame_count = ((duration_s * options.fps) + 1e-6).floor().max(1.0) as usize;
+    let frames_f = ((duration_s * options.fps) + 1e-6).floor().max(1.0);
+    if frames_f.is_nan() || frames_f > options.max_frames as f64 {
+        return Err(empty(format!(
+            "{frames_f} frames ({duration_s:.1} s at {} fps) is more than the maximum of {} \
+             (raise it with --max-frames, or give --duration-s)",
+            options.fps, options.max_frames
+        )));
+    }
+    let frame_count = frames_f as usize;
     let times: Vec<f64> = (0..frame_count)
         .map(|k| options.start_s + k as f64 / options.fps)
         .collect();
@@ -385,10 +386,15 @@ fn clip_end_s(clip: &MotionClip) -> f64 {
 mod tests {
     use super::*;
     use crate::input::metric::{beats_constant, Meter};
-    use crate::input::midi::{Performance, TempoMap};
+    use crate::input::midi::{Note, PedalChange, Performance, TempoMap};
     use crate::input::piece::BeatSource;
     use crate::input::time::frame_time_s;
     use crate::io::motion::MotionFrame;
+    use crate::skeleton::{joint, CoordFrame, ImagePlane, Pose, JOINT_COUNT};
+    use scene::{mix, pose_at};
+    use std::fs;
+    use synth::{sounding_end_s, write_wav};
+    use tiny_skia::Pixmap;
 
     /// The reference pose of the motion JSON docs, in pixels.
     const POSE_PX: [[f32; 2]; JOINT_COUNT] = [

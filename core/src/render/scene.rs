@@ -1,7 +1,25 @@
 //! The scene: one panel per motion over a strip with the rolling piano roll and beat lines,
 //! drawn with tiny-skia for one time at a time.
 
-use super::*;
+use std::fs;
+use std::path::Path;
+
+use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
+use tiny_skia::{
+    Color, FillRule, FilterQuality, IntSize, LineCap, Paint, PathBuilder, Pixmap, PixmapPaint,
+    Rect, Stroke, Transform,
+};
+
+use super::{
+    Performer, RenderError, BLACK_KEY_ROW_RGB, LEFT_ARM_RGB, PANEL_RGB, RIGHT_ARM_RGB, STRIP_RGB,
+    TORSO_RGB,
+};
+use crate::input::hands::{assign_hands, Hand};
+use crate::input::metric::{Beat, BeatKind};
+use crate::input::midi::Note;
+use crate::input::piece::Piece;
+use crate::io::motion::MotionClip;
+use crate::skeleton::{joint, CoordFrame, ImagePlane, Pose, JOINT_COUNT, LIMBS};
 
 /// One panel: a motion and how its coordinates map to the panel's pixels.
 pub(super) struct Panel {

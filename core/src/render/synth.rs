@@ -1,6 +1,8 @@
 //! The audio of a video: the MIDI's notes as decaying additive partials, written as WAV.
 
-use super::*;
+use std::io::{self, Write};
+
+use crate::input::midi::{Note, PedalChange};
 
 /// Relative amplitudes of the partials of the synthetic piano tone.
 pub(super) const PARTIALS: [f64; 6] = [1.0, 0.5, 0.28, 0.14, 0.08, 0.04];

@@ -5,7 +5,11 @@
 //! joints plus L1 on the 7 limb displacements (paper eq. 2). Missing or low-confidence joints
 //! are masked out of both terms. Recordings are laid end to end into `batch_size` parallel
 //! streams cut into `chunk_frames`-frame chunks; the LSTM state runs on from chunk to chunk of a
-//! stream (detached) and restarts where a recording starts.
+//! stream (detached) and restarts where a recording starts. Streams are balanced: when a few
+//! long recordings would leave most streams empty, their last chunks move to the short streams.
+//!
+//! Training runs on [`training_device`] (burn's Flex backend in the default build) and hands
+//! the model back on [`default_device`].
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -22,7 +26,9 @@ use serde::{Deserialize, Serialize};
 use crate::input::frames::FrameInput;
 use crate::input::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES};
 use crate::network::file::{ModelError, PianistModel};
-use crate::network::model::{default_device, to_vec, ModelConfig, NetState, PianistNet};
+use crate::network::model::{
+    default_device, to_vec, training_device, ModelConfig, NetState, PianistNet,
+};
 use crate::skeleton::{Pose, JOINT_COUNT, LIMBS, POSE_VALUES};
 
 /// One piece to learn from: per-frame inputs and the normalized target poses.
@@ -60,6 +66,50 @@ pub struct TrainConfig {
     pub metric: MetricModeSetting,
     /// Stop after this many optimizer steps in all (for tests); `None` = no limit.
     pub max_steps: Option<usize>,
+}
+
+/// Largest chunk of truncated backpropagation accepted, in frames (a minute at 30 fps).
+pub const MAX_CHUNK_FRAMES: usize = 1800;
+/// Largest batch accepted, in parallel chunks.
+pub const MAX_BATCH_SIZE: usize = 4096;
+
+impl TrainConfig {
+    /// Checks every setting before any work, so a bad one is one clear error, not a panic
+    /// or a model of NaN weights.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |m: String| Err(TrainError::BadOption(m));
+        if self.chunk_frames == 0 || self.chunk_frames > MAX_CHUNK_FRAMES {
+            return bad(format!(
+                "--chunk-frames {}: expected 1 to {MAX_CHUNK_FRAMES} frames",
+                self.chunk_frames
+            ));
+        }
+        if self.batch_size == 0 || self.batch_size > MAX_BATCH_SIZE {
+            return bad(format!(
+                "--batch-size {}: expected 1 to {MAX_BATCH_SIZE} chunks",
+                self.batch_size
+            ));
+        }
+        if !(self.learning_rate.is_finite()
+            && self.learning_rate > 0.0
+            && self.learning_rate <= 1.0)
+        {
+            return bad(format!(
+                "--learning-rate {}: expected a number above 0 and at most 1",
+                self.learning_rate
+            ));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(format!(
+                "weight decay {}: expected a finite number >= 0",
+                self.weight_decay
+            ));
+        }
+        if self.epochs == 0 {
+            return bad("--epochs 0: expected at least one epoch".into());
+        }
+        Ok(())
+    }
 }
 
 /// Serializable [`MetricMode`].
@@ -107,7 +157,8 @@ pub struct EpochRecord {
     pub loss: f64,
     /// Mean joint L1 (per coordinate, valid joints) of the epoch.
     pub joint_mae: f64,
-    /// Training speed.
+    /// Training speed: frames of the recordings trained on per second of wall time (the
+    /// frames of a step's chunks, masked joints or not; not the empty slots of short streams).
     pub frames_per_s: f64,
 }
 
@@ -124,7 +175,7 @@ pub enum TrainEvent {
         steps_per_epoch: usize,
         /// Loss of the step.
         loss: f64,
-        /// Speed so far this epoch.
+        /// Speed so far this epoch (as [`EpochRecord::frames_per_s`]).
         frames_per_s: f64,
     },
     /// An epoch finished (and was checkpointed when a directory is set).
@@ -148,6 +199,9 @@ pub enum TrainError {
     /// The model could not be saved or loaded.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// A training setting is out of range.
+    #[error("{0}")]
+    BadOption(String),
     /// The loss became NaN or infinite.
     #[error("the loss diverged (not finite) at epoch {epoch}")]
     Diverged {
@@ -195,11 +249,38 @@ fn plan_streams(
             }));
         }
     }
+    balance_streams(&mut streams);
     let longest = streams.iter().map(Vec::len).max().unwrap_or(0);
     for s in &mut streams {
         s.resize(longest, None);
     }
     streams
+}
+
+/// Moves chunks off streams longer than the balanced length (all chunks over all streams,
+/// rounded up) onto the shortest streams, so that every step trains on full batches even
+/// when there are fewer recordings than streams. Each moved run of chunks starts with a fresh
+/// state. Streams already within the balanced length stay as they are, so a corpus that
+/// balances by whole recordings keeps its plan.
+fn balance_streams(streams: &mut [Vec<Option<ChunkRef>>]) {
+    let total: usize = streams.iter().map(Vec::len).sum();
+    let balanced = total.div_ceil(streams.len().max(1));
+    for s in 0..streams.len() {
+        while streams[s].len() > balanced {
+            // Some stream is shorter than `balanced`, since the total is at most
+            // `balanced * streams.len()` and this one is longer.
+            let Some(shortest) = (0..streams.len()).min_by_key(|&k| streams[k].len()) else {
+                return;
+            };
+            let take = (balanced - streams[shortest].len()).min(streams[s].len() - balanced);
+            let at = streams[s].len() - take;
+            let mut moved = streams[s].split_off(at);
+            if let Some(Some(first)) = moved.first_mut() {
+                first.reset = true;
+            }
+            streams[shortest].append(&mut moved);
+        }
+    }
 }
 
 /// Host buffers of one step: windows, targets, masks.
@@ -213,7 +294,10 @@ struct StepBatch {
     limb_mask: Vec<f32>,
     /// Per stream: 0 where the state restarts.
     keep_state: Vec<f32>,
+    /// Frames with at least one valid joint (the loss averages over these).
     valid_frames: usize,
+    /// Frames of recordings in the step (the chunks' frames, not the empty slots).
+    frames: usize,
 }
 
 fn build_step(
@@ -234,6 +318,7 @@ fn build_step(
         limb_mask: vec![0.0; n * LIMBS.len() * 2],
         keep_state: vec![1.0; b],
         valid_frames: 0,
+        frames: 0,
     };
     for (s, chunk) in chunks.iter().enumerate() {
         let Some(chunk) = chunk else {
@@ -275,6 +360,7 @@ fn build_step(
                 batch.limb_mask[(i * LIMBS.len() + l) * 2 + 1] = m;
             }
             batch.valid_frames += valid.iter().any(|&v| v) as usize;
+            batch.frames += 1;
         }
     }
     batch
@@ -339,6 +425,7 @@ pub fn train(
     checkpoint_dir: Option<&Path>,
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(PianistModel, Vec<EpochRecord>), TrainError> {
+    config.validate()?;
     let total_frames: usize = recordings.iter().map(|r| r.frames.len()).sum();
     if total_frames == 0 {
         return Err(TrainError::NoData(format!(
@@ -354,7 +441,7 @@ pub fn train(
             "a recording has different numbers of frames and poses".into(),
         ));
     }
-    let device = default_device().autodiff();
+    let device = training_device().autodiff();
     let mut history = Vec::new();
     let mut epochs_done = 0;
     let mut model =
@@ -373,7 +460,9 @@ pub fn train(
         _ => false,
     };
     let channels = model.header.config.roll_channels;
-    let mut net: PianistNet = model.net.clone().train();
+    // Moved to the training device (a no-op for a fresh network, which starts there; a
+    // resumed or given model comes from the inference device).
+    let mut net: PianistNet = model.net.fork(&device).train();
     let mode: MetricMode = config.metric.into();
     let adam = |decay: bool| {
         let c = AdamConfig::new();
@@ -445,7 +534,7 @@ pub fn train(
             net = optimizer.step(config.learning_rate, net, grads);
             loss_sum += loss_host;
             mae_sum += to_vec(mae)[0] as f64;
-            frames_done += batch.valid_frames;
+            frames_done += batch.frames;
             steps_total += 1;
             progress(&TrainEvent::Step {
                 epoch: epoch + 1,
@@ -466,7 +555,7 @@ pub fn train(
             frames_per_s: frames_done as f64 / started.elapsed().as_secs_f64().max(1e-9),
         };
         history.push(record.clone());
-        model.net = net.valid();
+        model.net = net.valid().to_device(&default_device());
         if let Some(dir) = checkpoint_dir {
             save_checkpoint(dir, &model, &optimizer, config, epoch + 1, &history)?;
         }
@@ -475,7 +564,7 @@ pub fn train(
             break;
         }
     }
-    model.net = net.valid();
+    model.net = net.valid().to_device(&default_device());
     Ok((model, history))
 }
 
@@ -653,6 +742,114 @@ mod tests {
             to_vec(m1.net.out.weight.val()),
         );
         assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
+    }
+
+    /// Every chunk of every recording once per epoch, in order within a stream, with a fresh
+    /// state at each recording's start.
+    fn check_plan(recordings: &[Recording], config: &TrainConfig, plan: &[Vec<Option<ChunkRef>>]) {
+        let mut seen: Vec<(usize, usize)> = plan
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|c| (c.recording, c.start))
+            .collect();
+        seen.sort_unstable();
+        let mut expected: Vec<(usize, usize)> = recordings
+            .iter()
+            .enumerate()
+            .flat_map(|(r, rec)| {
+                (0..rec.frames.len())
+                    .step_by(config.chunk_frames)
+                    .map(move |s| (r, s))
+            })
+            .collect();
+        expected.sort_unstable();
+        assert_eq!(seen, expected);
+        for stream in plan {
+            for pair in stream.windows(2) {
+                if let [Some(a), Some(b)] = pair {
+                    if !b.reset {
+                        assert_eq!(
+                            (b.recording, b.start),
+                            (a.recording, a.start + config.chunk_frames)
+                        );
+                    }
+                }
+            }
+            for chunk in stream.iter().flatten() {
+                assert!(chunk.reset || chunk.start > 0);
+            }
+        }
+    }
+
+    #[test]
+    fn few_long_recordings_fill_every_stream() {
+        // Four recordings for 16 streams (a user's few long performances): before balancing,
+        // 12 of the 16 chunks of every step were empty.
+        let recs: Vec<Recording> = (0..4)
+            .map(|k| toy_recording("r", 640 + 64 * k, k as u64))
+            .collect();
+        let config = TrainConfig {
+            batch_size: 16,
+            chunk_frames: 64,
+            ..Default::default()
+        };
+        let plan = plan_streams(&recs, &config, &mut ChaCha8Rng::seed_from_u64(3));
+        check_plan(&recs, &config, &plan);
+        let chunks: usize = recs.iter().map(|r| r.frames.len().div_ceil(64)).sum();
+        assert_eq!(plan[0].len(), chunks.div_ceil(16), "steps per epoch");
+        for step in 0..plan[0].len() - 1 {
+            assert!(
+                plan.iter().all(|s| s[step].is_some()),
+                "step {step} has an empty slot"
+            );
+        }
+    }
+
+    #[test]
+    fn balanced_corpora_keep_whole_recordings_per_stream() {
+        let recs: Vec<Recording> = (0..6).map(|k| toy_recording("r", 40, k)).collect();
+        let config = TrainConfig {
+            batch_size: 3,
+            chunk_frames: 8,
+            ..Default::default()
+        };
+        let plan = plan_streams(&recs, &config, &mut ChaCha8Rng::seed_from_u64(9));
+        check_plan(&recs, &config, &plan);
+        for stream in &plan {
+            assert_eq!(stream.len(), 10);
+            // Two whole recordings of 5 chunks: a fresh state only where each begins.
+            let resets: Vec<usize> = (0..10)
+                .filter(|&i| stream[i].is_some_and(|c| c.reset))
+                .collect();
+            assert_eq!(resets, [0, 5]);
+        }
+    }
+
+    #[test]
+    fn the_trained_model_comes_back_on_the_inference_device() {
+        let recs = vec![toy_recording("a", 16, 1)];
+        let (model, _) = train(
+            None,
+            ModelConfig::default(),
+            &recs,
+            &small_config(),
+            None,
+            &mut |_| {},
+        )
+        .unwrap();
+        let device = default_device();
+        let (roll, metric) = (
+            vec![0.0; crate::input::window::ROLL_LEN],
+            vec![0.0; crate::input::window::METRIC_LEN],
+        );
+        let (out, _) = model.net.step(
+            crate::network::model::roll_tensor(roll, 1, 1, &device),
+            crate::network::model::metric_tensor(metric, 1, &device),
+            None,
+        );
+        assert!(to_vec(out).iter().all(|v| v.is_finite()));
+        assert_eq!(model.net.out.weight.val().device(), device);
     }
 
     #[test]

@@ -700,18 +700,20 @@ fn key_of(m: Match<u16>) -> u8 {
     m.into_specific().map_or(255, |v| v as u8)
 }
 
-/// One `/pianist/skeleton` message as received.
+/// One `PREFIX/skeleton` message as received.
 #[derive(Clone, Debug)]
 pub struct SkeletonFrame {
+    /// The address prefix it came with (`/pianist` unless the instance was given another).
+    pub prefix: String,
     pub frame_index: i32,
     pub time_s: f32,
     pub beats: f32,
     pub coords: Vec<f32>,
-    /// Number of `/pianist/joint/*` messages in the same bundle.
+    /// Number of `PREFIX/joint/*` messages in the same bundle.
     pub joint_messages: usize,
 }
 
-/// One `/pianist/status` message.
+/// One `PREFIX/status` message.
 #[derive(Clone, Copy, Debug)]
 pub struct StatusMessage {
     pub dropped: i32,
@@ -755,9 +757,11 @@ impl OscListener {
                         let mut joints = 0;
                         for p in bundle.content {
                             let OscPacket::Message(m) = p else { continue };
-                            if m.addr == "/pianist/skeleton" {
-                                frame = Some(parse_skeleton(&m.args));
-                            } else if m.addr.starts_with("/pianist/joint/") {
+                            if let Some(prefix) = m.addr.strip_suffix("/skeleton") {
+                                let mut parsed = parse_skeleton(&m.args);
+                                parsed.prefix = prefix.to_owned();
+                                frame = Some(parsed);
+                            } else if m.addr.contains("/joint/") {
                                 assert_eq!(m.args.len(), 2);
                                 joints += 1;
                             }
@@ -767,7 +771,7 @@ impl OscListener {
                             f.lock().unwrap().push(fr);
                         }
                     }
-                    OscPacket::Message(m) if m.addr == "/pianist/status" => {
+                    OscPacket::Message(m) if m.addr.ends_with("/status") => {
                         let int = |i: usize| match m.args[i] {
                             OscType::Int(v) => v,
                             ref other => panic!("status arg {i} is {other:?}"),
@@ -846,7 +850,7 @@ impl Drop for OscListener {
 }
 
 fn parse_skeleton(args: &[OscType]) -> SkeletonFrame {
-    assert_eq!(args.len(), 19, "/pianist/skeleton has i f f + 16 f");
+    assert_eq!(args.len(), 19, "PREFIX/skeleton has i f f + 16 f");
     let OscType::Int(frame_index) = args[0] else {
         panic!("frame index is not an int: {:?}", args[0])
     };
@@ -855,6 +859,7 @@ fn parse_skeleton(args: &[OscType]) -> SkeletonFrame {
         other => panic!("expected a float, got {other:?}"),
     };
     SkeletonFrame {
+        prefix: String::new(),
         frame_index,
         time_s: float(&args[1]),
         beats: float(&args[2]),

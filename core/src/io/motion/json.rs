@@ -134,10 +134,12 @@ pub fn read_motion_json_with_source(
             .unwrap_or_else(|| json_error(path, e))
     })?;
 
-    if !(doc.fps.is_finite() && doc.fps > 0.0) {
+    if !(doc.fps.is_finite() && (super::MIN_FPS..=super::MAX_FPS).contains(&doc.fps)) {
         return Err(invalid(format!(
-            "fps is {}; it must be a positive number",
-            doc.fps
+            "fps is {}; it must be a number from {} to {}",
+            doc.fps,
+            super::MIN_FPS,
+            super::MAX_FPS
         )));
     }
     if doc.joints.len() != JOINT_COUNT {
@@ -169,18 +171,10 @@ pub fn read_motion_json_with_source(
 
     let mut frames = Vec::with_capacity(doc.frames.len());
     for (i, raw) in doc.frames.into_iter().enumerate() {
-        let index = raw.index;
+        let previous = frames.last().map(|f: &MotionFrame| f.index);
         let frame = raw
-            .into_frame()
-            .map_err(|p| invalid(format!("frames[{i}] (index {index}): {p}")))?;
-        if let Some(prev) = frames.last().map(|f: &MotionFrame| f.index) {
-            if index <= prev {
-                return Err(invalid(format!(
-                    "frames[{i}] has index {index} after index {prev}; frames must be in \
-                     increasing index order"
-                )));
-            }
-        }
+            .into_next_frame(&format!("frames[{i}]"), previous)
+            .map_err(invalid)?;
         frames.push(frame);
     }
     let clip = MotionClip {
@@ -262,8 +256,32 @@ pub(super) struct FrameIn {
 }
 
 impl FrameIn {
+    /// The frame at `place` (`frames[3]`, `line 4`), checked, and checked to come after the
+    /// frame index `previous`: the frame checks both JSON formats make.
+    pub(super) fn into_next_frame(
+        self,
+        place: &str,
+        previous: Option<i64>,
+    ) -> Result<MotionFrame, String> {
+        let index = self.index;
+        if index.unsigned_abs() > super::MAX_FRAME_INDEX as u64 {
+            return Err(format!(
+                "{place} has index {index}, beyond +-{} (a day at 30 fps)",
+                super::MAX_FRAME_INDEX
+            ));
+        }
+        if let Some(prev) = previous.filter(|&prev| index <= prev) {
+            return Err(format!(
+                "{place} has index {index} after index {prev}; frames must be in increasing \
+                 index order"
+            ));
+        }
+        self.into_frame()
+            .map_err(|p| format!("{place} (index {index}): {p}"))
+    }
+
     /// The frame, checked.
-    pub(super) fn into_frame(self) -> Result<MotionFrame, String> {
+    fn into_frame(self) -> Result<MotionFrame, String> {
         let time_s = self
             .time_s
             .ok_or("\"time_s\" is missing or null; it must be a finite number")?;

@@ -158,16 +158,10 @@ pub fn read_motion_jsonl(path: &Path) -> Result<MotionClip, MotionError> {
             }
             Some(_) => {}
         }
-        let index = raw.index;
+        let previous = frames.last().map(|f| f.index);
         let frame = raw
-            .into_frame()
-            .map_err(|p| invalid(format!("line {line_no} (index {index}): {p}")))?;
-        if let Some(prev) = frames.last().map(|f| f.index).filter(|&prev| index <= prev) {
-            return Err(invalid(format!(
-                "line {line_no} has index {index} after index {prev}; frames must be in \
-                 increasing index order"
-            )));
-        }
+            .into_next_frame(&format!("line {line_no}"), previous)
+            .map_err(invalid)?;
         frames.push(frame);
     }
     let Some(coords) = coords else {

@@ -362,6 +362,13 @@ fn frame_problem(frame: &MotionFrame) -> Option<String> {
     None
 }
 
+/// Lowest frame rate a motion file may declare, in frames per second.
+pub const MIN_FPS: f64 = 1.0;
+/// Highest frame rate a motion file may declare, in frames per second.
+pub const MAX_FPS: f64 = 1000.0;
+/// Largest frame index (either sign) a motion file may hold: a day at 30 fps.
+pub const MAX_FRAME_INDEX: i64 = 30 * 86_400;
+
 /// What makes a clip unstorable, if anything.
 fn clip_problem(clip: &MotionClip) -> Option<String> {
     if !(clip.fps.is_finite() && clip.fps > 0.0) {
