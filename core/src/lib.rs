@@ -15,7 +15,7 @@
 //! | [`synthesis`] | music and motion without recordings: the composer, the procedural performer |
 //! | [`training`] | training data sets and the trainer |
 //! | [`eval`] | evaluation like the paper: ASAP discovery, leave-one-piece-out, reports |
-//! | [`io`] | files: motion formats in and out |
+//! | [`io`] | files: motion formats in and out, the avatar exports (BVH, glTF) |
 //! | [`hostile`] | generators of malformed input and the fuzz cases the readers must refuse cleanly |
 //! | `render` | videos of the skeleton over the piano roll (feature `cli`) |
 //! | [`skeleton`], [`body`], [`smooth`] | the 2-D skeleton and image plane, the 3-D body, smoothing |

@@ -125,6 +125,97 @@ fn generate_writes_json_csv_and_jsonl_for_every_frame() {
     assert_eq!(read_motion_jsonl(&jsonl).unwrap().frames.len(), frames);
 }
 
+/// The avatar exports from the command line: the default model and the procedural performer,
+/// each to `.bvh` and `.glb`, one animation frame per video frame, read back (the BVH's
+/// hierarchy and motion lines, the GLB by gltf's validating reader); an unknown extension is
+/// one clear line naming the file.
+#[test]
+fn generate_writes_bvh_and_glb_for_the_model_and_the_performer() {
+    use pianist_core::body::rig::{RIG_JOINTS, RIG_JOINT_COUNT};
+    let dir = tempfile::tempdir().unwrap();
+    let midi = example_midi(dir.path(), 6.0);
+    let frames = pianist_core::input::midi::read_midi_file(&midi, Default::default())
+        .unwrap()
+        .frame_count();
+    for generator in ["model", "procedural"] {
+        let bvh = dir.path().join(format!("{generator}.bvh"));
+        let glb = dir.path().join(format!("{generator}.glb"));
+        for out in [&bvh, &glb] {
+            let run = pianist_ok(&[
+                "generate",
+                s(&midi),
+                "--generator",
+                generator,
+                "--out",
+                s(out),
+            ]);
+            let stderr = String::from_utf8_lossy(&run.stderr);
+            assert!(stderr.contains("lifted to 3-D"), "{stderr}");
+        }
+
+        let text = std::fs::read_to_string(&bvh).unwrap();
+        let (hierarchy, motion) = text.split_once("MOTION\n").expect("a MOTION section");
+        for joint in RIG_JOINTS {
+            assert!(
+                hierarchy.contains(&format!("JOINT {}\n", joint.name))
+                    || hierarchy.contains(&format!("ROOT {}\n", joint.name)),
+                "{generator}: no joint {} in the BVH",
+                joint.name
+            );
+        }
+        let mut lines = motion.lines();
+        assert_eq!(lines.next(), Some(format!("Frames: {frames}").as_str()));
+        assert!(lines.next().unwrap().starts_with("Frame Time: 0.0333333"));
+        let rows: Vec<&str> = lines.collect();
+        assert_eq!(
+            rows.len(),
+            frames,
+            "{generator}: one BVH frame per video frame"
+        );
+        for row in &rows {
+            let values: Vec<f64> = row.split_whitespace().map(|v| v.parse().unwrap()).collect();
+            assert_eq!(values.len(), 6 + 3 * (RIG_JOINT_COUNT - 1));
+            assert!(values.iter().all(|v| v.is_finite()));
+        }
+
+        let gltf = gltf::Gltf::open(&glb).expect("a valid GLB");
+        assert_eq!(gltf.document.nodes().count(), RIG_JOINT_COUNT);
+        let animation = gltf.document.animations().next().expect("an animation");
+        let blob = gltf.blob.as_deref().expect("a BIN chunk");
+        for channel in animation.channels() {
+            let keys = channel
+                .reader(|_| Some(blob))
+                .read_inputs()
+                .unwrap()
+                .count();
+            assert_eq!(keys, frames, "{generator}: one glTF key per video frame");
+        }
+    }
+
+    // --body3d: every frame of the motion JSON carries the lifted body, bones at the lift
+    // body's lengths.
+    let json = dir.path().join("body.json");
+    pianist_ok(&["generate", s(&midi), "--body3d", "--out", s(&json)]);
+    let clip = read_motion_json(&json).unwrap();
+    assert_eq!(clip.frames.len(), frames);
+    let body = pianist_core::body::lift::LiftBody::rest();
+    for frame in &clip.frames {
+        let joints = frame.body_m.expect("a 3-D body in every frame").joints_m;
+        for (j, parent) in pianist_core::body::PARENT3.iter().enumerate() {
+            let Some(parent) = *parent else { continue };
+            let length: f32 = (0..3)
+                .map(|k| (joints[j][k] - joints[parent][k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            assert!((f64::from(length) - body.bone_length_m(j)).abs() < 1e-3);
+        }
+    }
+
+    let bad = dir.path().join("out.fbx");
+    let run = pianist(&["generate", s(&midi), "--out", s(&bad)]);
+    assert_clean_failure(&run, "out.fbx", &bad);
+}
+
 /// `--compat-2019` on format-1 and multi-track files writes the authors' frame count (one row
 /// per frame of pretty_midi's `instruments[0]`, `tests/reference/multitrack/*.roll.json`), not
 /// one that runs to the end of another track: the two-track file wrote 4407 rows for

@@ -187,7 +187,7 @@ impl PianistEditor {
             path_row(
                 ui,
                 "Export to",
-                "motion JSON of the whole arrangement",
+                "the whole arrangement: motion .json, or a .bvh / .glb rig",
                 &mut self.fields.export_path,
                 &p.export_path,
             );

@@ -5,7 +5,13 @@
 //! (`/duet/left/skeleton`, `/duet/right/skeleton`). Per frame one time-tagged bundle:
 //! - `PREFIX/skeleton i f f f*16`: frame index, host seconds, host quarter notes, then
 //!   `x0 y0 .. x7 y7` in image-plane coordinates scaled to 0..1 (x right, y down), OpenPose order;
-//! - `PREFIX/joint/<name> f f` for each joint (`nose`, `neck`, `right_shoulder`, ...).
+//! - `PREFIX/joint/<name> f f` for each joint (`nose`, `neck`, `right_shoulder`, ...);
+//! - `PREFIX/skeleton3d i f f f*36`: frame index, host seconds, host quarter notes, then
+//!   `x y z` in metres for each of the seated 3-D body's 12 joints (`pelvis`, `spine`, `neck`,
+//!   `nose`, `right_shoulder`, `right_elbow`, `right_wrist`, `right_hand`, `left_shoulder`,
+//!   `left_elbow`, `left_wrist`, `left_hand`), the 2-D pose lifted to the body
+//!   ([`pianist_core::body::lift`]): `x` toward the treble, `y` up, `z` from the keys toward
+//!   the player, origin on the floor under middle C's front edge.
 //!
 //! About once a second, and whenever frames were dropped, a plain message
 //! `PREFIX/status i i i f` = frames dropped by the audio thread, bundles sent, latency in
@@ -14,6 +20,8 @@
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::SystemTime;
 
+use pianist_core::body::lift::{lift_pose, LiftBody, LiftReport, PinholeCamera};
+use pianist_core::body::{Pose3, JOINT3_COUNT};
 use pianist_core::skeleton::{ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
@@ -23,6 +31,8 @@ pub const DEFAULT_OSC_PREFIX: &str = "/pianist";
 pub const SKELETON_ADDRESS: &str = "/skeleton";
 /// Start of the per-joint messages' addresses, after the prefix.
 pub const JOINT_ADDRESS: &str = "/joint/";
+/// Address of the 3-D skeleton message, after the prefix.
+pub const SKELETON3D_ADDRESS: &str = "/skeleton3d";
 /// Address of the status message, after the prefix.
 pub const STATUS_ADDRESS: &str = "/status";
 
@@ -100,6 +110,8 @@ pub struct OscSender {
     status_address: String,
     /// Encoding buffer, reused.
     buffer: Vec<u8>,
+    /// The camera and body that lift each 2-D pose to the 3-D message.
+    lift: (PinholeCamera, LiftBody),
 }
 
 impl OscSender {
@@ -128,7 +140,7 @@ impl OscSender {
         };
         let socket = UdpSocket::bind(bind).map_err(io)?;
         socket.set_nonblocking(true).map_err(io)?;
-        let mut content = Vec::with_capacity(1 + JOINT_COUNT);
+        let mut content = Vec::with_capacity(2 + JOINT_COUNT);
         content.push(OscPacket::Message(OscMessage {
             addr: format!("{prefix}{SKELETON_ADDRESS}"),
             args: vec![OscType::Int(0); 3 + 2 * JOINT_COUNT],
@@ -139,6 +151,10 @@ impl OscSender {
                 args: vec![OscType::Float(0.0); 2],
             }));
         }
+        content.push(OscPacket::Message(OscMessage {
+            addr: format!("{prefix}{SKELETON3D_ADDRESS}"),
+            args: vec![OscType::Int(0); 3 + 3 * JOINT3_COUNT],
+        }));
         Ok(OscSender {
             socket,
             target: addr,
@@ -152,6 +168,7 @@ impl OscSender {
             }),
             status_address: format!("{prefix}{STATUS_ADDRESS}"),
             buffer: Vec::with_capacity(1024),
+            lift: (PinholeCamera::authors(), LiftBody::rest()),
         })
     }
 
@@ -162,7 +179,9 @@ impl OscSender {
 
     /// Sends one frame's bundle, time-tagged with the current wall-clock time.
     pub fn send_frame(&mut self, frame: &OscFrame, plane: &ImagePlane) -> Result<(), OscError> {
-        fill_bundle(&mut self.packet, frame, plane, SystemTime::now());
+        let (camera, body) = &self.lift;
+        let body_m = lift_pose(camera, body, &frame.pose_px, &mut LiftReport::default());
+        fill_bundle(&mut self.packet, frame, plane, &body_m, SystemTime::now());
         self.send_packet()
     }
 
@@ -206,8 +225,15 @@ impl OscSender {
     }
 }
 
-/// Writes a frame's values into the bundle's preallocated arguments.
-fn fill_bundle(packet: &mut OscPacket, frame: &OscFrame, plane: &ImagePlane, now: SystemTime) {
+/// Writes a frame's values into the bundle's preallocated arguments: the 2-D skeleton, the
+/// joints, then the 3-D body `body_m`.
+fn fill_bundle(
+    packet: &mut OscPacket,
+    frame: &OscFrame,
+    plane: &ImagePlane,
+    body_m: &Pose3,
+    now: SystemTime,
+) {
     let OscPacket::Bundle(bundle) = packet else {
         return;
     };
@@ -222,23 +248,36 @@ fn fill_bundle(packet: &mut OscPacket, frame: &OscFrame, plane: &ImagePlane, now
     } else {
         -1.0
     };
+    let header = |args: &mut [OscType]| {
+        args[0] = OscType::Int(frame.frame_index.clamp(i32::MIN as i64, i32::MAX as i64) as i32);
+        args[1] = OscType::Float(frame.host_time_s as f32);
+        args[2] = OscType::Float(beats as f32);
+    };
     for (i, item) in bundle.content.iter_mut().enumerate() {
         let OscPacket::Message(msg) = item else {
             continue;
         };
-        if i == 0 {
-            msg.args[0] =
-                OscType::Int(frame.frame_index.clamp(i32::MIN as i64, i32::MAX as i64) as i32);
-            msg.args[1] = OscType::Float(frame.host_time_s as f32);
-            msg.args[2] = OscType::Float(beats as f32);
-            for (j, xy) in unit.joints.iter().enumerate() {
-                msg.args[3 + 2 * j] = OscType::Float(finite(xy[0]));
-                msg.args[4 + 2 * j] = OscType::Float(finite(xy[1]));
+        match i {
+            0 => {
+                header(&mut msg.args);
+                for (j, xy) in unit.joints.iter().enumerate() {
+                    msg.args[3 + 2 * j] = OscType::Float(finite(xy[0]));
+                    msg.args[4 + 2 * j] = OscType::Float(finite(xy[1]));
+                }
             }
-        } else {
-            let xy = unit.joints[i - 1];
-            msg.args[0] = OscType::Float(finite(xy[0]));
-            msg.args[1] = OscType::Float(finite(xy[1]));
+            1..=JOINT_COUNT => {
+                let xy = unit.joints[i - 1];
+                msg.args[0] = OscType::Float(finite(xy[0]));
+                msg.args[1] = OscType::Float(finite(xy[1]));
+            }
+            _ => {
+                header(&mut msg.args);
+                for (j, xyz) in body_m.joints_m.iter().enumerate() {
+                    for (k, v) in xyz.iter().enumerate() {
+                        msg.args[3 + 3 * j + k] = OscType::Float(finite(*v));
+                    }
+                }
+            }
         }
     }
 }
@@ -271,7 +310,7 @@ mod tests {
         let OscPacket::Bundle(bundle) = packet else {
             panic!("not a bundle")
         };
-        assert_eq!(bundle.content.len(), 9);
+        assert_eq!(bundle.content.len(), 10);
         let OscPacket::Message(skeleton) = &bundle.content[0] else {
             panic!()
         };
@@ -285,6 +324,15 @@ mod tests {
         };
         assert_eq!(wrist.addr, "/pianist/joint/left_wrist");
         assert_eq!(wrist.args, vec![OscType::Float(1.0), OscType::Float(1.0)]);
+        let OscPacket::Message(body) = &bundle.content[9] else {
+            panic!()
+        };
+        assert_eq!(body.addr, "/pianist/skeleton3d");
+        assert_eq!(body.args.len(), 3 + 3 * JOINT3_COUNT);
+        assert_eq!(body.args[0], OscType::Int(42));
+        assert!(body.args[3..]
+            .iter()
+            .all(|a| matches!(a, OscType::Float(v) if v.is_finite())));
         assert!(OscSender::connect("no port here", DEFAULT_OSC_PREFIX).is_err());
         tx.send_status(1, 2, 3, 4.0).unwrap();
         let n = rx.recv(&mut buf).unwrap();
@@ -342,5 +390,53 @@ mod tests {
         }
         assert!(osc_prefix_problem("/pianist").is_none());
         assert!(osc_prefix_problem("/duet/left_2").is_none());
+    }
+
+    /// The 3-D message is the 2-D pose lifted to the body: its joints, projected through the
+    /// lift's camera, land on the 2-D joints that were sent.
+    #[test]
+    fn the_3d_message_projects_onto_the_2d_pose() {
+        use pianist_core::body::JOINT3_OF_2D;
+        use pianist_core::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+            .unwrap();
+        let mut tx =
+            OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
+        let mut pose = Pose::default();
+        pose.joints = REFERENCE_MEAN_POSE_PX;
+        pose.joints[pianist_core::skeleton::joint::RIGHT_WRIST][0] += 25.0;
+        let frame = OscFrame {
+            frame_index: 7,
+            host_time_s: 0.2,
+            host_beats: 0.4,
+            pose_px: pose,
+        };
+        tx.send_frame(&frame, &ImagePlane::default()).unwrap();
+        let mut buf = [0u8; 2048];
+        let n = rx.recv(&mut buf).unwrap();
+        let (_, OscPacket::Bundle(bundle)) = rosc::decoder::decode_udp(&buf[..n]).unwrap() else {
+            panic!("not a bundle")
+        };
+        let Some(OscPacket::Message(body)) = bundle.content.last() else {
+            panic!("no 3-D message")
+        };
+        let values: Vec<f64> = body.args[3..]
+            .iter()
+            .map(|a| match a {
+                OscType::Float(v) => f64::from(*v),
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        let camera = PinholeCamera::authors();
+        for (j2, &j3) in JOINT3_OF_2D.iter().enumerate() {
+            let p = glam::DVec3::from_slice(&values[3 * j3..3 * j3 + 3]);
+            let [x, y] = camera.project(p).expect("in front of the camera");
+            let [u, v] = pose.joints[j2].map(f64::from);
+            assert!(
+                ((x - u).powi(2) + (y - v).powi(2)).sqrt() < 0.5,
+                "joint {j2}: ({x}, {y}) vs ({u}, {v})"
+            );
+        }
     }
 }

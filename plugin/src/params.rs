@@ -82,7 +82,7 @@ pub struct PianistParams {
     /// share one port.
     #[persist = "osc-prefix"]
     pub osc_prefix: Arc<RwLock<String>>,
-    /// Where the export writes the arrangement's motion JSON.
+    /// Where the export writes the arrangement: motion JSON, or a 3-D rig (`.bvh`, `.glb`).
     #[persist = "export-path"]
     pub export_path: Arc<RwLock<String>>,
     /// Export automatically each time the transport stops after recording.

@@ -1,12 +1,14 @@
 //! Arrangement recording: skeleton frames kept by arrangement position while the transport
 //! plays (playing a passage again replaces it), and the export of the whole arrangement (on
-//! its own thread, for the editor's button and for export on stop).
+//! its own thread, for the editor's button and for export on stop): motion JSON, or a 3-D rig
+//! for a character (`.bvh`, `.glb`) when the path ends so.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use pianist_core::input::time::frame_time_s;
+use pianist_core::io::avatar::{write_avatar_from_2d, AvatarError, AvatarFormat};
 use pianist_core::io::motion::{
     write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource,
 };
@@ -49,6 +51,9 @@ pub enum ExportError {
     /// Writing the file failed (the old file, if any, is unchanged).
     #[error(transparent)]
     Write(#[from] MotionError),
+    /// Writing the rig failed (the old file, if any, is unchanged).
+    #[error(transparent)]
+    Avatar(#[from] AvatarError),
 }
 
 impl ArrangementTake {
@@ -111,11 +116,34 @@ impl ArrangementTake {
         Ok(clip)
     }
 
-    /// Writes the whole arrangement to `path` as motion JSON, atomically. Returns the number of
-    /// frames written.
+    /// The poses of the whole arrangement for a rig, one per frame from the first recorded
+    /// one to the last: a rig has no missing frames, so a gap holds the last pose played
+    /// before it.
+    pub fn to_rig_poses(&self) -> Result<Vec<Pose>, ExportError> {
+        let (&first, held) = self.frames.first_key_value().ok_or(ExportError::Empty)?;
+        let (&last, _) = self.frames.last_key_value().ok_or(ExportError::Empty)?;
+        let mut held = held.pose_px;
+        Ok((first..=last)
+            .map(|index| {
+                if let Some(f) = self.frames.get(&index) {
+                    held = f.pose_px;
+                }
+                held
+            })
+            .collect())
+    }
+
+    /// Writes the whole arrangement to `path`, atomically: a `.bvh` or `.glb` rig of the seated
+    /// 3-D body (the poses lifted to it), otherwise motion JSON. Returns the number of frames
+    /// written.
     pub fn export(&self, path: &Path, source: &MotionSource) -> Result<usize, ExportError> {
         if path.as_os_str().is_empty() {
             return Err(ExportError::NoPath);
+        }
+        if let Some(format) = AvatarFormat::from_path(path) {
+            let poses = self.to_rig_poses()?;
+            write_avatar_from_2d(path, format, &poses)?;
+            return Ok(poses.len());
         }
         let clip = self.to_clip()?;
         write_motion_json(path, &clip, Some(source))?;
@@ -197,6 +225,47 @@ mod tests {
         assert_eq!(back["frames"][12]["time_s"], 0.4);
         assert!(matches!(
             ArrangementTake::default().export(&path, &MotionSource::default()),
+            Err(ExportError::Empty)
+        ));
+    }
+
+    /// A `.bvh` or `.glb` path exports the rig: one animation frame per arrangement frame
+    /// from the first recorded to the last, gaps holding the pose before them.
+    #[test]
+    fn a_bvh_or_glb_path_exports_the_rig_with_gaps_held() {
+        let mut rec = ArrangementTake::default();
+        let plane = ImagePlane::default();
+        let mean = pianist_core::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
+        for i in [5, 6, 7, 10] {
+            let mut pose = Pose::default();
+            pose.joints = mean;
+            pose.joints[4][0] += i as f32;
+            rec.insert(
+                i,
+                RecordedFrame {
+                    host_time_s: i as f64 / 30.0,
+                    host_beats: f64::NAN,
+                    pose_px: pose,
+                },
+                plane,
+            );
+        }
+        let poses = rec.to_rig_poses().unwrap();
+        assert_eq!(poses.len(), 6);
+        assert_eq!(poses[3], poses[2], "frame 8 holds frame 7");
+        assert_eq!(poses[4], poses[2], "frame 9 holds frame 7");
+        assert_ne!(poses[5], poses[2]);
+        let dir = tempfile::tempdir().unwrap();
+        let bvh = dir.path().join("take.bvh");
+        assert_eq!(rec.export(&bvh, &MotionSource::default()).unwrap(), 6);
+        let text = std::fs::read_to_string(&bvh).unwrap();
+        assert!(text.starts_with("HIERARCHY\nROOT pelvis"));
+        assert!(text.contains("\nFrames: 6\n"));
+        let glb = dir.path().join("take.glb");
+        assert_eq!(rec.export(&glb, &MotionSource::default()).unwrap(), 6);
+        assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+        assert!(matches!(
+            ArrangementTake::default().export(&glb, &MotionSource::default()),
             Err(ExportError::Empty)
         ));
     }

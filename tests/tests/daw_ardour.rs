@@ -161,6 +161,8 @@ struct Frame {
     beats: f64,
     coords: Vec<f32>,
     joint_messages: usize,
+    /// The bundle's `/pianist/skeleton3d` had the same frame index and 12 finite joints.
+    body3d: bool,
     arrived: Instant,
 }
 
@@ -258,6 +260,7 @@ fn parse_packet(packet: OscPacket, arrived: Instant) -> Result<Parsed, String> {
         OscPacket::Bundle(bundle) => {
             let mut frame = None;
             let mut joints = 0;
+            let mut body3d_index = None;
             for p in bundle.content {
                 let OscPacket::Message(m) = p else {
                     return Err("nested bundle".into());
@@ -280,14 +283,25 @@ fn parse_packet(packet: OscPacket, arrived: Instant) -> Result<Parsed, String> {
                         beats: values[1] as f64,
                         coords: values[2..].to_vec(),
                         joint_messages: 0,
+                        body3d: false,
                         arrived,
                     });
                 } else if m.addr.starts_with("/pianist/joint/") && m.args.len() == 2 {
                     joints += 1;
+                } else if m.addr == "/pianist/skeleton3d" {
+                    let finite = m.args[3..]
+                        .iter()
+                        .all(|a| matches!(a, OscType::Float(v) if v.is_finite()));
+                    if let (true, 39, Some(OscType::Int(index))) =
+                        (finite, m.args.len(), m.args.first())
+                    {
+                        body3d_index = Some(*index);
+                    }
                 }
             }
             let mut frame = frame.ok_or("a bundle without /pianist/skeleton")?;
             frame.joint_messages = joints;
+            frame.body3d = body3d_index == Some(frame.index);
             Ok(Parsed::Frame(frame))
         }
         OscPacket::Message(m) if m.addr == "/pianist/status" => match m.args[..] {
@@ -893,6 +907,10 @@ fn check(
         max_dt_err_s = max_dt_err_s.max(dt.abs());
         max_beat_err = max_beat_err.max((f.beats - f.time_s * TEMPO_BPM / 60.0).abs());
         assert_eq!(f.joint_messages, 8, "{name}: frame {i}: joint messages");
+        assert!(
+            f.body3d,
+            "{name}: frame {i}: no matching /pianist/skeleton3d"
+        );
         assert!(
             f.coords
                 .iter()

@@ -8,6 +8,8 @@
 mod host_support;
 
 use host_support::*;
+use pianist_core::body::lift::LiftBody;
+use pianist_core::body::{JOINT3_COUNT, PARENT3};
 use serde_json::json;
 
 /// Input events for pass-through checks: notes, CCs and pitch bends at odd offsets.
@@ -84,6 +86,28 @@ fn assert_frames_sane(frames: &[SkeletonFrame]) {
             f.frame_index,
             f.time_s
         );
+        // The 3-D body of the same frame, its bones at the lift body's lengths.
+        assert_eq!(
+            f.body3d_frame_index,
+            Some(f.frame_index),
+            "a skeleton3d per bundle"
+        );
+        assert_eq!(f.body_m.len(), 3 * JOINT3_COUNT);
+        let joint = |j: usize| {
+            let p = &f.body_m[3 * j..3 * j + 3];
+            glam::DVec3::new(p[0].into(), p[1].into(), p[2].into())
+        };
+        let body = LiftBody::rest();
+        for j in 1..JOINT3_COUNT {
+            let parent = PARENT3[j].unwrap();
+            let length = (joint(j) - joint(parent)).length();
+            assert!(
+                (length - body.bone_length_m(j)).abs() < 1e-3,
+                "frame {}: bone {j} is {length} m, the body's is {} m",
+                f.frame_index,
+                body.bone_length_m(j)
+            );
+        }
     }
 }
 
@@ -358,6 +382,65 @@ fn export_reads_back_with_frame_count_and_times() {
         count,
         60 + 30,
         "the JSON Lines stream holds every recorded frame as played"
+    );
+}
+
+/// The arrangement export to a `.glb` path writes the rig on stop: one animation key per
+/// played frame, read back with gltf's validating reader.
+#[test]
+fn export_to_a_glb_path_writes_the_rig() {
+    let osc = OscListener::start();
+    let dir = tempfile::tempdir().unwrap();
+    let export = dir.path().join("arrangement.glb");
+    let export_text = export.display().to_string();
+    let mut plugin = configured_plugin(&osc, "procedural", |s| {
+        set_field(s, "export-path", json!(export_text));
+        set_field(s, "export-on-stop", json!(true));
+    });
+    let sample_rate = 44_100.0;
+    let mut processor = plugin.activate(sample_rate, 512);
+    let total = 44_100;
+    processor.run(
+        total,
+        512,
+        TransportPlan::Playing {
+            start_s: 0.0,
+            loop_s: None,
+        },
+        &test_events(total),
+    );
+    processor.run(22_050, 512, TransportPlan::Stopped(1.0), &[]);
+    let start = std::time::Instant::now();
+    let gltf = loop {
+        if let Ok(gltf) = gltf::Gltf::open(&export) {
+            break gltf;
+        }
+        assert!(
+            start.elapsed() < DEADLINE,
+            "{} never appeared",
+            export.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    plugin.deactivate(processor);
+    let animation = gltf.document.animations().next().expect("an animation");
+    let blob = gltf.blob.as_deref().expect("a BIN chunk");
+    for channel in animation.channels() {
+        let keys = channel
+            .reader(|_| Some(blob))
+            .read_inputs()
+            .unwrap()
+            .count();
+        assert_eq!(
+            keys,
+            frames_in(total, sample_rate),
+            "one key per played frame"
+        );
+    }
+    let names: Vec<&str> = gltf.document.nodes().filter_map(|n| n.name()).collect();
+    assert!(
+        names.contains(&"right_wrist") && names.contains(&"pelvis"),
+        "{names:?}"
     );
 }
 

@@ -9,12 +9,14 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use pianist_core::body::lift::lift_sequence;
 use pianist_core::generate::{generate, GenerateOptions};
 use pianist_core::input::frames::Framing;
 use pianist_core::input::metric::Meter;
 use pianist_core::input::midi::TrackSelection;
 use pianist_core::input::piece::{load_piece, Piece, PieceOptions};
 use pianist_core::input::window::MetricMode;
+use pianist_core::io::avatar::{write_avatar_from_2d, AvatarFormat};
 use pianist_core::io::motion::{write_motion, MotionFormat};
 use pianist_core::network::file::PianistModel;
 use pianist_core::network::model::{default_device, ModelConfig};
@@ -155,6 +157,10 @@ enum Command {
         /// No moving-average smoothing.
         #[arg(long)]
         no_smooth: bool,
+        /// Also write the seated 3-D body (metres) of every frame: `body_m` in JSON and JSON
+        /// Lines, 36 more columns in CSV (the 2-D skeleton lifted to the body).
+        #[arg(long)]
+        body3d: bool,
         /// Reproduce the authors' script: the first instrument read as their pretty_midi does,
         /// their piano-roll framing, frames 30..n-30, 7-frame zero-padded smoothing, pixels
         /// truncated to integers.
@@ -163,7 +169,8 @@ enum Command {
         /// BatchNorm on each window's own statistics (what the authors' script computes).
         #[arg(long)]
         batch_norm_per_window: bool,
-        /// Output file: .json, .csv or .jsonl.
+        /// Output file: .json, .csv or .jsonl (2-D motion), or .bvh or .glb (a 3-D rig for
+        /// Blender, three.js and game engines: the 2-D motion lifted to the seated body).
         #[arg(long, short)]
         out: PathBuf,
     },
@@ -230,6 +237,10 @@ enum Command {
         /// Most video frames rendered (longer requests are refused before drawing).
         #[arg(long, default_value_t = pianist_core::render::DEFAULT_MAX_RENDER_FRAMES)]
         max_frames: usize,
+        /// Draw the 3-D body (a motion written with `generate --body3d`) from the paper's
+        /// camera and from the player's right front, side by side.
+        #[arg(long)]
+        view3d: bool,
         /// Output: OUT.gif, OUT.mp4, or a directory for PNG frames.
         #[arg(long, short)]
         out: PathBuf,
@@ -376,11 +387,21 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             coords,
             no_smooth,
+            body3d,
             compat_2019,
             batch_norm_per_window,
             out,
         } => {
-            let format = MotionFormat::from_path(&out)?;
+            let avatar = AvatarFormat::from_path(&out);
+            let format = match avatar {
+                Some(_) => None,
+                None => Some(MotionFormat::from_path(&out).map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}: unknown output format; use a .json, .csv, .jsonl, .bvh or .glb file name",
+                        out.display()
+                    )
+                })?),
+            };
             let model_file = model.strip_prefix("chainer:").unwrap_or(&model);
             refuse_overwriting_inputs(&out, &[input.as_path(), Path::new(model_file)], &beats)?;
             let mut options = beats.options()?;
@@ -422,6 +443,34 @@ fn run(cli: Cli) -> Result<()> {
                 }
             };
             let elapsed = started.elapsed().as_secs_f64();
+            if let Some(avatar) = avatar {
+                let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+                let exported = Instant::now();
+                let report = write_avatar_from_2d(&out, avatar, &px)?;
+                let export_s = exported.elapsed().as_secs_f64();
+                eprintln!(
+                    "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; lifted \
+                     to 3-D (reprojection mean {:.2} px, max {:.1} px, {} joints out of reach) \
+                     and exported in {:.3} s ({:.0} frames/s); wrote {}",
+                    input.display(),
+                    px.len(),
+                    px.len() as f64 / 30.0,
+                    elapsed,
+                    px.len() as f64 / elapsed.max(1e-9),
+                    piece.beat_source,
+                    report.mean_reprojection_px,
+                    report.max_reprojection_px,
+                    report.out_of_reach,
+                    export_s,
+                    px.len() as f64 / export_s.max(1e-9),
+                    out.display()
+                );
+                return Ok(());
+            }
+            let bodies = body3d.then(|| {
+                let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+                lift_sequence(&px).0
+            });
             let (frame, poses) = match coords {
                 Coords::Normalized => (CoordFrame::Normalized, poses),
                 Coords::Pixels => {
@@ -436,7 +485,11 @@ fn run(cli: Cli) -> Result<()> {
                     )
                 }
             };
-            write_motion(&out, &piece.clip(&poses, frame, Some(plane)), Some(format))?;
+            let mut clip = piece.clip(&poses, frame, Some(plane));
+            for (frame, body) in clip.frames.iter_mut().zip(bodies.into_iter().flatten()) {
+                frame.body_m = Some(body);
+            }
+            write_motion(&out, &clip, format)?;
             eprintln!(
                 "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; wrote {}",
                 input.display(),
@@ -500,6 +553,7 @@ fn run(cli: Cli) -> Result<()> {
             start_s,
             duration_s,
             max_frames,
+            view3d,
             out,
         } => {
             let mut inputs: Vec<&Path> = vec![motion.as_path(), midi.as_path()];
@@ -514,6 +568,7 @@ fn run(cli: Cli) -> Result<()> {
                 background,
                 progress: true,
                 max_frames,
+                view3d,
                 ..Default::default()
             };
             eprintln!(

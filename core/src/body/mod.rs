@@ -8,6 +8,9 @@
 //! treble (the player's right), `y` up, `z` from the keyboard toward the player (the player
 //! faces `-z`). The origin is on the floor under middle C's front edge.
 
+pub mod lift;
+pub mod rig;
+
 /// Number of joints of the 3-D body.
 pub const JOINT3_COUNT: usize = 12;
 

@@ -2,5 +2,8 @@
 //! Lines, OpenPose import).
 
 pub mod atomic;
+pub mod avatar;
+pub mod bvh;
+pub mod gltf;
 pub mod motion;
 pub mod same_file;

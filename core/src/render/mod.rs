@@ -18,11 +18,13 @@ use crate::io::motion::{read_motion_json, MotionClip, MotionError};
 mod encode;
 mod scene;
 mod synth;
+mod views3d;
 
 use encode::{find_program, write_gif, write_mp4, write_png_frames, Progress};
 use scene::load_background;
 pub use scene::Scene;
 pub use synth::synthesize;
+pub use views3d::{body_views, right_front_camera};
 
 /// Seconds of piano roll shown at once, the current time in the middle.
 pub const DEFAULT_ROLL_WINDOW_S: f64 = 5.0;
@@ -166,6 +168,9 @@ pub struct RenderOptions {
     pub ffmpeg: OsString,
     /// Show a progress bar on a terminal.
     pub progress: bool,
+    /// Draw each motion's 3-D body (`body_m`, from `pianist generate --body3d`) from the
+    /// paper's camera and from the player's right front, side by side, over the keyboard.
+    pub view3d: bool,
 }
 
 impl Default for RenderOptions {
@@ -179,6 +184,7 @@ impl Default for RenderOptions {
             ffmpeg: OsString::from("ffmpeg"),
             progress: false,
             max_frames: DEFAULT_MAX_RENDER_FRAMES,
+            view3d: false,
         }
     }
 }
@@ -193,6 +199,9 @@ pub struct Performer {
     pub label: String,
     /// The motion.
     pub clip: MotionClip,
+    /// The keyboard's top as four corners in the clip's image pixels, drawn under the
+    /// skeleton (the 3-D views have it; 2-D motion has no keyboard in view).
+    pub keyboard_px: Option<[[f32; 2]; 4]>,
 }
 
 /// What a render wrote.
@@ -242,10 +251,22 @@ pub fn render_files(
             || path.display().to_string(),
             |s| s.to_string_lossy().into_owned(),
         );
-        performers.push(Performer {
-            label,
-            clip: read_motion_json(path)?,
-        });
+        let clip = read_motion_json(path)?;
+        if options.view3d {
+            let views = body_views(&label, &clip).ok_or_else(|| RenderError::Empty {
+                path: path.to_owned(),
+                reason: "no frame has a 3-D body (\"body_m\"); write the motion with \
+                         pianist generate --body3d"
+                    .into(),
+            })?;
+            performers.extend(views);
+        } else {
+            performers.push(Performer {
+                label,
+                clip,
+                keyboard_px: None,
+            });
+        }
     }
     render(&performers, piece, options, out)
 }
@@ -458,6 +479,7 @@ mod tests {
         Performer {
             label: label.into(),
             clip: clip(frames),
+            keyboard_px: None,
         }
     }
 

@@ -28,6 +28,8 @@ pub(super) struct Panel {
     plane: ImagePlane,
     /// Panel pixels per image-plane pixel, x and y (1 unless the clip's plane differs in size).
     scale: [f32; 2],
+    /// The keyboard's top in image-plane pixels, when the view shows it.
+    keyboard_px: Option<[[f32; 2]; 4]>,
 }
 
 /// Everything a frame is drawn from; drawing a frame reads it only.
@@ -74,6 +76,7 @@ impl Scene {
                     clip: p.clip.clone(),
                     plane,
                     scale,
+                    keyboard_px: p.keyboard_px,
                 }
             })
             .collect();
@@ -121,6 +124,9 @@ impl Scene {
             match &self.background {
                 Some(bg) => panel.data_mut().copy_from_slice(bg.data()),
                 None => panel.fill(rgb(PANEL_RGB)),
+            }
+            if let Some(corners) = &p.keyboard_px {
+                draw_keyboard(&mut panel, corners, p.scale);
             }
             if let Some((pose, valid)) = pose_at(&p.clip, time_s) {
                 let mut px = if p.clip.coords == CoordFrame::Normalized {
@@ -356,6 +362,42 @@ pub(super) fn joint_rgb(j: usize) -> [u8; 3] {
 
 /// Limbs as lines, hands as ovals along the forearm at the wrists, joints as circles on top.
 /// `scale` multiplies sizes (1 on a 480-pixel-high panel).
+/// The keyboard's top: a light quadrilateral, its front edge brighter.
+fn draw_keyboard(pixmap: &mut Pixmap, corners: &[[f32; 2]; 4], scale: [f32; 2]) {
+    let at = |i: usize| (corners[i][0] * scale[0], corners[i][1] * scale[1]);
+    let mut pb = PathBuilder::new();
+    pb.move_to(at(0).0, at(0).1);
+    for i in 1..4 {
+        pb.line_to(at(i).0, at(i).1);
+    }
+    pb.close();
+    if let Some(path) = pb.finish() {
+        pixmap.fill_path(
+            &path,
+            &paint(rgba([235, 235, 225], 0.35)),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
+    }
+    let mut edge = PathBuilder::new();
+    edge.move_to(at(0).0, at(0).1);
+    edge.line_to(at(1).0, at(1).1);
+    if let Some(path) = edge.finish() {
+        let stroke = Stroke {
+            width: 2.0 * scale[1].max(0.5),
+            ..Stroke::default()
+        };
+        pixmap.stroke_path(
+            &path,
+            &paint(rgb([250, 250, 240])),
+            &stroke,
+            Transform::identity(),
+            None,
+        );
+    }
+}
+
 pub(super) fn draw_skeleton(
     pixmap: &mut Pixmap,
     pose: &Pose,

@@ -711,6 +711,10 @@ pub struct SkeletonFrame {
     pub coords: Vec<f32>,
     /// Number of `PREFIX/joint/*` messages in the same bundle.
     pub joint_messages: usize,
+    /// The `PREFIX/skeleton3d` message of the same bundle: its frame index and the 3-D body's
+    /// joints `x y z` in metres (empty when the bundle had none).
+    pub body3d_frame_index: Option<i32>,
+    pub body_m: Vec<f32>,
 }
 
 /// One `PREFIX/status` message.
@@ -755,6 +759,7 @@ impl OscListener {
                     OscPacket::Bundle(bundle) => {
                         let mut frame = None;
                         let mut joints = 0;
+                        let mut body3d = None;
                         for p in bundle.content {
                             let OscPacket::Message(m) = p else { continue };
                             if let Some(prefix) = m.addr.strip_suffix("/skeleton") {
@@ -764,10 +769,16 @@ impl OscListener {
                             } else if m.addr.contains("/joint/") {
                                 assert_eq!(m.args.len(), 2);
                                 joints += 1;
+                            } else if m.addr.ends_with("/skeleton3d") {
+                                body3d = Some(parse_skeleton3d(&m.args));
                             }
                         }
                         if let Some(mut fr) = frame {
                             fr.joint_messages = joints;
+                            if let Some((index, body_m)) = body3d {
+                                fr.body3d_frame_index = Some(index);
+                                fr.body_m = body_m;
+                            }
                             f.lock().unwrap().push(fr);
                         }
                     }
@@ -849,6 +860,22 @@ impl Drop for OscListener {
     }
 }
 
+/// `PREFIX/skeleton3d`: the frame index and the 36 coordinates.
+fn parse_skeleton3d(args: &[OscType]) -> (i32, Vec<f32>) {
+    assert_eq!(args.len(), 3 + 36, "PREFIX/skeleton3d has i f f + 12 x 3 f");
+    let OscType::Int(frame_index) = args[0] else {
+        panic!("frame index is not an int: {:?}", args[0])
+    };
+    let coords = args[3..]
+        .iter()
+        .map(|a| match a {
+            OscType::Float(v) => *v,
+            other => panic!("expected a float, got {other:?}"),
+        })
+        .collect();
+    (frame_index, coords)
+}
+
 fn parse_skeleton(args: &[OscType]) -> SkeletonFrame {
     assert_eq!(args.len(), 19, "PREFIX/skeleton has i f f + 16 f");
     let OscType::Int(frame_index) = args[0] else {
@@ -865,6 +892,8 @@ fn parse_skeleton(args: &[OscType]) -> SkeletonFrame {
         beats: float(&args[2]),
         coords: args[3..].iter().map(float).collect(),
         joint_messages: 0,
+        body3d_frame_index: None,
+        body_m: Vec::new(),
     }
 }
 

@@ -3,12 +3,19 @@
 use std::io::{self, Write};
 
 use super::MotionClip;
+use crate::body::{JOINT3_COUNT, JOINT3_NAMES};
 use crate::skeleton::JOINT_NAMES;
 
 pub(super) fn write_csv(writer: &mut dyn Write, clip: &MotionClip) -> io::Result<()> {
     let mut header = String::from("index,time_s,beat");
     for name in JOINT_NAMES {
         header.push_str(&format!(",{name}_x,{name}_y"));
+    }
+    let with_body = clip.frames.iter().any(|f| f.body_m.is_some());
+    if with_body {
+        for name in JOINT3_NAMES {
+            header.push_str(&format!(",{name}_x_m,{name}_y_m,{name}_z_m"));
+        }
     }
     header.push('\n');
     writer.write_all(header.as_bytes())?;
@@ -29,6 +36,15 @@ pub(super) fn write_csv(writer: &mut dyn Write, clip: &MotionClip) -> io::Result
             } else {
                 row.push_str(",,");
             }
+        }
+        match (&frame.body_m, with_body) {
+            (Some(body), _) => {
+                for xyz in &body.joints_m {
+                    let _ = write!(row, ",{},{},{}", xyz[0], xyz[1], xyz[2]);
+                }
+            }
+            (None, true) => row.push_str(&",,,".repeat(JOINT3_COUNT)),
+            (None, false) => {}
         }
         row.push('\n');
         writer.write_all(row.as_bytes())?;
@@ -72,5 +88,25 @@ mod tests {
             );
         }
         assert_eq!(rows[4].split(',').nth(2), Some(""), "frame 3 has no beat");
+    }
+
+    #[test]
+    fn csv_with_the_3d_body_has_its_36_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("body.csv");
+        let mut clip = sample_clip(4);
+        let mut body = crate::body::Pose3::default();
+        body.joints_m[11] = [0.25, 0.75, -0.5];
+        clip.frames[1].body_m = Some(body);
+        write_motion(&path, &clip, None).unwrap();
+        let text = fs::read_to_string(&path).unwrap();
+        let rows: Vec<&str> = text.lines().collect();
+        assert!(rows[0].contains(",left_wrist_y,pelvis_x_m,pelvis_y_m,pelvis_z_m,spine_x_m"));
+        assert!(rows[0].ends_with(",left_hand_x_m,left_hand_y_m,left_hand_z_m"));
+        for row in &rows {
+            assert_eq!(row.split(',').count(), 19 + 36, "{row}");
+        }
+        assert!(rows[2].ends_with(",0.25,0.75,-0.5"));
+        assert!(rows[1].ends_with(&",".repeat(36)), "frame 0 has no body");
     }
 }

@@ -13,6 +13,7 @@ use super::{
     image_plane_problem, MotionClip, MotionError, MotionFrame, MotionSource, MOTION_FORMAT_NAME,
     MOTION_FORMAT_VERSION,
 };
+use crate::body::{Pose3, JOINT3_COUNT, JOINT3_NAMES};
 use crate::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES, LIMBS};
 
 /// The top-level object as written.
@@ -26,6 +27,8 @@ struct DocumentOut<'a> {
     image_plane: Option<&'a ImagePlane>,
     joints: [&'static str; JOINT_COUNT],
     limbs: [[usize; 2]; LIMBS.len()],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    body_joints: Option<[&'static str; JOINT3_COUNT]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     source: Option<&'a MotionSource>,
     frames: FramesOut<'a>,
@@ -51,6 +54,8 @@ pub(super) struct FrameOut {
     joints: [[f32; 2]; JOINT_COUNT],
     #[serde(skip_serializing_if = "Option::is_none")]
     valid: Option<[bool; JOINT_COUNT]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    body_m: Option<[[f32; 3]; JOINT3_COUNT]>,
 }
 
 impl FrameOut {
@@ -69,6 +74,7 @@ impl FrameOut {
             beat: frame.beat,
             joints,
             valid: (!frame.all_valid()).then_some(frame.valid),
+            body_m: frame.body_m.map(|b| b.joints_m),
         }
     }
 }
@@ -86,6 +92,11 @@ pub(super) fn write_json_document(
         image_plane: clip.image_plane.as_ref(),
         joints: JOINT_NAMES,
         limbs: LIMBS.map(|(parent, child)| [parent, child]),
+        body_joints: clip
+            .frames
+            .iter()
+            .any(|f| f.body_m.is_some())
+            .then_some(JOINT3_NAMES),
         source,
         frames: FramesOut(&clip.frames),
     };
@@ -168,6 +179,17 @@ pub fn read_motion_json_with_source(
     if let Some(problem) = doc.image_plane.as_ref().and_then(image_plane_problem) {
         return Err(invalid(problem));
     }
+    if let Some(names) = doc
+        .body_joints
+        .as_ref()
+        .filter(|n| !n.iter().eq(JOINT3_NAMES.iter()))
+    {
+        return Err(invalid(format!(
+            "\"body_joints\" are {}; expected {} in this order",
+            names.join(", "),
+            JOINT3_NAMES.join(", ")
+        )));
+    }
 
     let mut frames = Vec::with_capacity(doc.frames.len());
     for (i, raw) in doc.frames.into_iter().enumerate() {
@@ -232,6 +254,8 @@ struct DocumentIn {
     #[serde(default)]
     limbs: Option<Vec<[usize; 2]>>,
     #[serde(default)]
+    body_joints: Option<Vec<String>>,
+    #[serde(default)]
     source: Option<MotionSource>,
     frames: Vec<FrameIn>,
 }
@@ -253,6 +277,9 @@ pub(super) struct FrameIn {
     /// Only in JSON Lines.
     #[serde(default)]
     pub(super) coords: Option<CoordFrame>,
+    /// The 3-D body, when written.
+    #[serde(default)]
+    pub(super) body_m: Option<Vec<[Option<f32>; 3]>>,
 }
 
 impl FrameIn {
@@ -305,12 +332,37 @@ impl FrameIn {
                 format!("\"valid\" has {} entries; expected {JOINT_COUNT}", v.len())
             })?,
         };
+        let body_m = match self.body_m {
+            None => None,
+            Some(raw) => {
+                if raw.len() != JOINT3_COUNT {
+                    return Err(format!(
+                        "\"body_m\" has {} joints; expected {JOINT3_COUNT}",
+                        raw.len()
+                    ));
+                }
+                let mut body = Pose3::default();
+                for (j, (out, xyz)) in body.joints_m.iter_mut().zip(&raw).enumerate() {
+                    for (axis, (slot, value)) in out.iter_mut().zip(xyz).enumerate() {
+                        *slot = value.ok_or_else(|| {
+                            format!(
+                                "3-D joint {} {} is null; it must be a finite number",
+                                JOINT3_NAMES[j],
+                                ["x", "y", "z"][axis]
+                            )
+                        })?;
+                    }
+                }
+                Some(body)
+            }
+        };
         Ok(MotionFrame {
             index: self.index,
             time_s,
             beat: self.beat,
             pose,
             valid,
+            body_m,
         })
     }
 }
@@ -622,5 +674,66 @@ mod tests {
         );
         let err = message(read_motion_json(&dir.path().join("absent.json")).unwrap_err());
         assert!(err.contains("absent.json: cannot read"), "{err}");
+    }
+
+    /// The 3-D body (`body_m`, `body_joints`) round-trips exactly through JSON and JSON Lines,
+    /// a file without it reads as before, and a wrong body is one clear line.
+    #[test]
+    fn the_3d_body_round_trips_and_bad_bodies_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut clip = sample_clip(5);
+        for (i, frame) in clip.frames.iter_mut().enumerate() {
+            let mut body = Pose3::default();
+            for (j, xyz) in body.joints_m.iter_mut().enumerate() {
+                *xyz = [0.01 * i as f32, 0.5 + 0.05 * j as f32, -1.0 / 3.0];
+            }
+            frame.body_m = Some(body);
+        }
+        for ext in ["json", "jsonl"] {
+            let path = dir.path().join(format!("body.{ext}"));
+            write_motion(&path, &clip, None).unwrap();
+            let back = match ext {
+                "json" => read_motion_json(&path).unwrap(),
+                _ => read_motion_jsonl(&path).unwrap(),
+            };
+            assert_eq!(back.frames, clip.frames, "{ext}");
+        }
+        let path = dir.path().join("body.json");
+        let good = fs::read_to_string(&path).unwrap();
+        assert!(good.contains("\"body_joints\": [\"pelvis\",\"spine\",\"neck\",\"nose\""));
+        let check = |text: &str, expected: &str| {
+            write_text(&path, text);
+            let err = message(read_motion_json(&path).unwrap_err());
+            assert!(err.contains(expected), "expected '{expected}' in: {err}");
+            assert_eq!(err.lines().count(), 1, "{err}");
+        };
+        check(
+            &good.replace("\"pelvis\",", ""),
+            "\"body_joints\" are spine",
+        );
+        let mut short: Value = serde_json::from_str(&good).unwrap();
+        short["frames"][1]["body_m"].as_array_mut().unwrap().pop();
+        check(
+            &short.to_string(),
+            "frames[1] (index 1): \"body_m\" has 11 joints",
+        );
+        let mut nulled: Value = serde_json::from_str(&good).unwrap();
+        nulled["frames"][0]["body_m"][2][1] = Value::Null;
+        check(&nulled.to_string(), "3-D joint neck y is null");
+
+        // Without a body nothing changes: no body fields are written.
+        let plain = sample_clip(5);
+        write_motion(&path, &plain, None).unwrap();
+        let text = fs::read_to_string(&path).unwrap();
+        assert!(!text.contains("body"), "{text}");
+        assert_eq!(read_motion_json(&path).unwrap(), plain);
+
+        // A non-finite 3-D joint is refused before anything is written.
+        let mut bad = clip.clone();
+        bad.frames[2].body_m.as_mut().unwrap().joints_m[4][0] = f32::NAN;
+        let out = dir.path().join("bad.json");
+        let err = message(write_motion(&out, &bad, None).unwrap_err());
+        assert!(err.contains("3-D joint right_shoulder"), "{err}");
+        assert!(!out.exists());
     }
 }

@@ -51,6 +51,12 @@
 //! | `beat` | number or `null` | Position in beats (beat 0 = the first beat, fractional between beats), `null` when unknown. |
 //! | `joints` | 8 `[x, y]` pairs | Joint positions in the order of `joints`, in the frame `coords` names. |
 //! | `valid` | 8 booleans, optional | `false` marks a joint as missing or not confident; its coordinates mean nothing. Written only when some joint is invalid; absent means all valid. |
+//! | `body_m` | 12 `[x, y, z]` triples, optional | The seated 3-D body in metres, in the order of `body_joints` (written by `pianist generate --body3d`): `x` toward the treble, `y` up, `z` from the keys toward the player, origin on the floor under middle C's front edge. |
+//!
+//! A file whose frames carry `body_m` also has the top-level `body_joints`: the 12 names
+//! `pelvis`, `spine`, `neck`, `nose`, `right_shoulder`, `right_elbow`, `right_wrist`,
+//! `right_hand`, `left_shoulder`, `left_elbow`, `left_wrist`, `left_hand`. Both are additions
+//! to version 1 (readers of version 1 that do not know them ignore them).
 //!
 //! Every number is finite: JSON has no NaN or infinity, and a `null` coordinate is an error.
 //! Numbers are written in their shortest form that reads back exactly, and this module reads
@@ -64,7 +70,8 @@
 //!
 //! CSV (`.csv`) has the header `index,time_s,beat,nose_x,nose_y,neck_x,...,left_wrist_y` and
 //! one row per frame; `beat` is empty when unknown and the coordinates of an invalid joint are
-//! empty.
+//! empty. With the 3-D body, 36 columns follow: `pelvis_x_m,pelvis_y_m,pelvis_z_m,...,
+//! left_hand_z_m`.
 
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -74,6 +81,7 @@ use serde::{Deserialize, Serialize};
 use crate::io::atomic::{write_atomically, AtomicWriteError};
 use serde_json::Value;
 
+use crate::body::{Pose3, JOINT3_NAMES};
 use crate::input::time::FPS;
 use crate::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT, JOINT_NAMES};
 
@@ -143,6 +151,9 @@ pub struct MotionFrame {
     pub pose: Pose,
     /// Per joint: present and confident. All true unless the motion came from a detector.
     pub valid: [bool; JOINT_COUNT],
+    /// The seated 3-D body of the frame in metres, when the writer was asked for it
+    /// (`pianist generate --body3d`): the `body_m` field of the formats.
+    pub body_m: Option<Pose3>,
 }
 
 impl Default for MotionFrame {
@@ -160,6 +171,7 @@ impl MotionFrame {
             beat: None,
             pose,
             valid: [true; JOINT_COUNT],
+            body_m: None,
         }
     }
 
@@ -357,6 +369,13 @@ fn frame_problem(frame: &MotionFrame) -> Option<String> {
                 "joint {} is valid but at ({}, {}); mark it invalid or give finite coordinates",
                 JOINT_NAMES[j], xy[0], xy[1]
             ));
+        }
+    }
+    if let Some(body) = &frame.body_m {
+        for (name, xyz) in JOINT3_NAMES.iter().zip(&body.joints_m) {
+            if !xyz.iter().all(|v| v.is_finite()) {
+                return Some(format!("3-D joint {name} is at {xyz:?}; it must be finite"));
+            }
         }
     }
     None
