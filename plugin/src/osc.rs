@@ -403,8 +403,9 @@ mod tests {
             .unwrap();
         let mut tx =
             OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
-        let mut pose = Pose::default();
-        pose.joints = REFERENCE_MEAN_POSE_PX;
+        let mut pose = Pose {
+            joints: REFERENCE_MEAN_POSE_PX,
+        };
         pose.joints[pianist_core::skeleton::joint::RIGHT_WRIST][0] += 25.0;
         let frame = OscFrame {
             frame_index: 7,

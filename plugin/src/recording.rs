@@ -237,8 +237,7 @@ mod tests {
         let plane = ImagePlane::default();
         let mean = pianist_core::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
         for i in [5, 6, 7, 10] {
-            let mut pose = Pose::default();
-            pose.joints = mean;
+            let mut pose = Pose { joints: mean };
             pose.joints[4][0] += i as f32;
             rec.insert(
                 i,

@@ -98,8 +98,8 @@ fn assert_frames_sane(frames: &[SkeletonFrame]) {
             glam::DVec3::new(p[0].into(), p[1].into(), p[2].into())
         };
         let body = LiftBody::rest();
-        for j in 1..JOINT3_COUNT {
-            let parent = PARENT3[j].unwrap();
+        for (j, parent) in PARENT3.iter().enumerate() {
+            let Some(parent) = *parent else { continue };
             let length = (joint(j) - joint(parent)).length();
             assert!(
                 (length - body.bone_length_m(j)).abs() < 1e-3,

@@ -357,8 +357,8 @@ mod tests {
             p[0] = r(0);
             let lean = DQuat::from_rotation_x(-0.1 * (0.9 * t).sin())
                 * DQuat::from_rotation_z(0.05 * (0.5 * t).sin());
-            for j in 1..JOINT3_COUNT {
-                let parent = PARENT3[j].expect("non-root");
+            for (j, parent) in PARENT3.iter().enumerate().skip(1) {
+                let parent = parent.expect("non-root");
                 let swing = match j {
                     joint3::RIGHT_ELBOW | joint3::LEFT_ELBOW => {
                         DQuat::from_rotation_y(0.15 * (1.3 * t + j as f64).sin())
@@ -382,9 +382,9 @@ mod tests {
         assert!(report.max_reprojection_px < 0.01, "{report:?}");
         let mut worst_m = [0.0f64; JOINT3_COUNT];
         for (got, want) in lifted.iter().zip(&truth) {
-            for j in 1..JOINT3_COUNT {
+            for (j, parent) in PARENT3.iter().enumerate().skip(1) {
                 let g = |pose: &Pose3, k: usize| DVec3::from_array(pose.joints_m[k].map(f64::from));
-                let parent = PARENT3[j].expect("non-root");
+                let parent = parent.expect("non-root");
                 let length = (g(got, j) - g(got, parent)).length();
                 assert!((length - body.bone_length_m(j)).abs() < 1e-5, "joint {j}");
                 worst_m[j] = worst_m[j].max((g(got, j) - g(want, j)).length());

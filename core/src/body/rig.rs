@@ -336,8 +336,8 @@ pub(crate) mod test_bodies {
                 let pelvis = DVec3::from_array(rest.joints_m[0].map(f64::from))
                     + DVec3::new(0.02 * (1.3 * t).sin(), 0.0, 0.01 * (0.7 * t).cos());
                 pose.joints_m[0] = pelvis.as_vec3().to_array();
-                for j in 1..JOINT3_COUNT {
-                    let p = PARENT3[j].expect("non-root");
+                for (j, parent) in PARENT3.iter().enumerate().skip(1) {
+                    let p = parent.expect("non-root");
                     let bone = DVec3::from_array(rest.joints_m[j].map(f64::from))
                         - DVec3::from_array(rest.joints_m[p].map(f64::from));
                     let k = j as f64;
@@ -394,14 +394,14 @@ mod tests {
         let turn = DQuat::from_rotation_y(0.4);
         let mut pose = rest();
         let pelvis = DVec3::from_array(pose.joints_m[0].map(f64::from));
-        for j in 1..JOINT3_COUNT {
-            let p = DVec3::from_array(pose.joints_m[j].map(f64::from));
-            pose.joints_m[j] = (pelvis + turn * (p - pelvis)).as_vec3().to_array();
+        for joint in pose.joints_m.iter_mut().skip(1) {
+            let p = DVec3::from_array(joint.map(f64::from));
+            *joint = (pelvis + turn * (p - pelvis)).as_vec3().to_array();
         }
         let frame = rig.solve(&pose);
         assert!(frame.local[1].angle_between(turn) < 1e-5);
-        for j in 2..RIG_JOINT_COUNT {
-            assert!(frame.local[j].angle_between(DQuat::IDENTITY) < 1e-5, "{j}");
+        for (j, local) in frame.local.iter().enumerate().skip(2) {
+            assert!(local.angle_between(DQuat::IDENTITY) < 1e-5, "{j}");
         }
     }
 }

@@ -168,7 +168,9 @@ fn animation(root: &mut Root, bin: &mut Vec<u8>, rig: &Rig, poses: &[Pose3]) -> 
         .collect();
     let last = times[n - 1];
     let mut translations = Vec::with_capacity(3 * n);
-    let mut rotations = vec![Vec::with_capacity(4 * n); RIG_JOINT_COUNT];
+    let mut rotations: Vec<Vec<f32>> = (0..RIG_JOINT_COUNT)
+        .map(|_| Vec::with_capacity(4 * n))
+        .collect();
     let mut previous = [DQuat::IDENTITY; RIG_JOINT_COUNT];
     for pose in poses {
         let frame = rig.solve(pose);
