@@ -443,21 +443,26 @@ fn run(cli: Cli) -> Result<()> {
                 }
             };
             let elapsed = started.elapsed().as_secs_f64();
+            let generated = format!(
+                "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}",
+                input.display(),
+                poses.len(),
+                poses.len() as f64 / 30.0,
+                elapsed,
+                poses.len() as f64 / elapsed.max(1e-9),
+                piece.beat_source,
+            );
+            let pixels = |poses: &[Pose]| -> Vec<Pose> {
+                poses.iter().map(|p| plane.to_pixels(p)).collect()
+            };
             if let Some(avatar) = avatar {
-                let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+                let px = pixels(&poses);
                 let exported = Instant::now();
                 let report = write_avatar_from_2d(&out, avatar, &px)?;
                 let export_s = exported.elapsed().as_secs_f64();
                 eprintln!(
-                    "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; lifted \
-                     to 3-D (reprojection mean {:.2} px, max {:.1} px, {} joints out of reach) \
-                     and exported in {:.3} s ({:.0} frames/s); wrote {}",
-                    input.display(),
-                    px.len(),
-                    px.len() as f64 / 30.0,
-                    elapsed,
-                    px.len() as f64 / elapsed.max(1e-9),
-                    piece.beat_source,
+                    "{generated}; lifted to 3-D (reprojection mean {:.2} px, max {:.1} px, {} \
+                     joints out of reach) and exported in {:.3} s ({:.0} frames/s); wrote {}",
                     report.mean_reprojection_px,
                     report.max_reprojection_px,
                     report.out_of_reach,
@@ -467,14 +472,11 @@ fn run(cli: Cli) -> Result<()> {
                 );
                 return Ok(());
             }
-            let bodies = body3d.then(|| {
-                let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
-                lift_sequence(&px).0
-            });
+            let bodies = body3d.then(|| lift_sequence(&pixels(&poses)).0);
             let (frame, poses) = match coords {
                 Coords::Normalized => (CoordFrame::Normalized, poses),
                 Coords::Pixels => {
-                    let px: Vec<Pose> = poses.iter().map(|p| plane.to_pixels(p)).collect();
+                    let px = pixels(&poses);
                     (
                         CoordFrame::Pixels,
                         if compat_2019 {
@@ -490,16 +492,7 @@ fn run(cli: Cli) -> Result<()> {
                 frame.body_m = Some(body);
             }
             write_motion(&out, &clip, format)?;
-            eprintln!(
-                "{}: {} frames ({:.1} s) in {:.2} s ({:.0} frames/s), beats from {}; wrote {}",
-                input.display(),
-                poses.len(),
-                poses.len() as f64 / 30.0,
-                elapsed,
-                poses.len() as f64 / elapsed.max(1e-9),
-                piece.beat_source,
-                out.display()
-            );
+            eprintln!("{generated}; wrote {}", out.display());
             Ok(())
         }
         Command::Train(args) => run_train(args),

@@ -116,9 +116,18 @@ pub struct LiftBody {
 }
 
 impl LiftBody {
-    /// The seated pianist fitted with [`PinholeCamera::authors`]: upper arm 0.288 m, forearm
-    /// 0.229 m, neck to shoulder 0.18 m, neck to nose 0.20 m, hands 0.08 m, the pelvis 0.55 m
-    /// above the floor and 0.48 m behind the keys' front edge.
+    /// The seated pianist fitted with [`PinholeCamera::authors`]: neck to shoulder 0.18 m,
+    /// pelvis to neck 0.476 m, then lengthened along the camera's rays (so the rest pose still
+    /// projects onto the authors' mean pose) to an adult's neck to nose 0.25 m, upper arm
+    /// 0.32 m and forearm 0.26 m; hands 0.08 m; the pelvis 0.55 m above the floor and 0.48 m
+    /// behind the keys' front edge.
+    ///
+    /// The lengths are what lets 2-D motion be reached: a 2-D bone longer than its 3-D bone
+    /// can look is a joint the lift cannot put on its pixel. On the shared ASAP pieces and
+    /// the authors' examples (`pianist generate --body3d`), the first fit (0.20, 0.288 and
+    /// 0.229 m) missed 8 % of the embedded model's joints, 9.5 % of the procedural
+    /// performer's and 15.6 % of the authors' model's; these lengths miss 0 %, 1.4 % and
+    /// 2.7 %.
     pub fn rest() -> Self {
         LiftBody {
             rest: Pose3 {
@@ -126,15 +135,15 @@ impl LiftBody {
                     [0.0, 0.55, 0.48],
                     [0.0, 0.79, 0.47],
                     [-0.0056, 1.0239, 0.4402],
-                    [0.0018, 1.1939, 0.3334],
+                    [-0.0747, 1.2066, 0.2842],
                     [0.1729, 1.0283, 0.4208],
-                    [0.2616, 0.7798, 0.3057],
-                    [0.1696, 0.7798, 0.0959],
-                    [0.138, 0.76, 0.025],
+                    [0.3123, 0.7550, 0.3297],
+                    [0.1881, 0.7700, 0.1017],
+                    [0.1501, 0.7547, 0.0329],
                     [-0.1842, 1.0375, 0.4265],
-                    [-0.2242, 0.7879, 0.2888],
-                    [-0.072, 0.7689, 0.1186],
-                    [-0.021, 0.744, 0.062],
+                    [-0.1545, 0.7297, 0.3442],
+                    [-0.1212, 0.8034, 0.0971],
+                    [-0.1090, 0.8079, 0.0180],
                 ],
             },
         }
@@ -215,15 +224,8 @@ pub fn lift_pose(
     let trunk = (body.rest_m(joint3::NECK) - body.rest_m(joint3::PELVIS)).length();
     place(&mut out, joint3::NECK, joint3::PELVIS, trunk);
     out[joint3::SPINE] = spine_between(body, out[joint3::PELVIS], out[joint3::NECK]);
-    for j in [
-        joint3::NOSE,
-        joint3::RIGHT_SHOULDER,
-        joint3::RIGHT_ELBOW,
-        joint3::RIGHT_WRIST,
-        joint3::LEFT_SHOULDER,
-        joint3::LEFT_ELBOW,
-        joint3::LEFT_WRIST,
-    ] {
+    // The other 2-D joints, parents first (the order of JOINT3_OF_2D).
+    for &j in JOINT3_OF_2D.iter().filter(|&&j| j != joint3::NECK) {
         let parent = PARENT3[j].expect("not the root");
         place(&mut out, j, parent, body.bone_length_m(j));
     }
