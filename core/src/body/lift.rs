@@ -97,6 +97,17 @@ impl PinholeCamera {
         })
     }
 
+    /// The 2-D skeleton of `body`: its eight 2-D joints' pixels, `None` if one is behind the
+    /// camera.
+    pub fn project_pose(&self, body: &Pose3) -> Option<Pose> {
+        let mut pose = Pose::default();
+        for (out, &j3) in pose.joints.iter_mut().zip(JOINT3_OF_2D.iter()) {
+            let p = DVec3::from_array(body.joints_m[j3].map(f64::from));
+            *out = self.project(p)?.map(|v| v as f32);
+        }
+        Some(pose)
+    }
+
     /// The unit direction, in the world frame, of the ray through pixel `px`.
     pub fn ray(&self, px: [f64; 2]) -> DVec3 {
         let c = DVec3::new(
@@ -303,13 +314,7 @@ mod tests {
     use crate::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
 
     fn project_pose(camera: &PinholeCamera, pose: &Pose3) -> Pose {
-        let mut out = Pose::default();
-        for (j2, &j3) in JOINT3_OF_2D.iter().enumerate() {
-            let p = DVec3::from_array(pose.joints_m[j3].map(f64::from));
-            let [x, y] = camera.project(p).expect("in front of the camera");
-            out.joints[j2] = [x as f32, y as f32];
-        }
-        out
+        camera.project_pose(pose).expect("in front of the camera")
     }
 
     #[test]

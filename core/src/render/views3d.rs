@@ -7,9 +7,8 @@ use glam::DVec3;
 
 use super::Performer;
 use crate::body::lift::PinholeCamera;
-use crate::body::{Pose3, JOINT3_OF_2D};
 use crate::io::motion::{MotionClip, MotionFrame};
-use crate::skeleton::{CoordFrame, ImagePlane, Pose, JOINT_COUNT};
+use crate::skeleton::{CoordFrame, ImagePlane};
 
 /// Height of the white keys' top above the floor, m (where the body's frame puts them).
 pub const KEY_TOP_Y_M: f64 = 0.72;
@@ -43,7 +42,7 @@ pub fn body_views(label: &str, clip: &MotionClip) -> Option<[Performer; 2]> {
             .frames
             .iter()
             .map(
-                |f| match f.body_m.as_ref().and_then(|b| project(camera, b)) {
+                |f| match f.body_m.as_ref().and_then(|b| camera.project_pose(b)) {
                     Some(pose) => MotionFrame {
                         beat: f.beat,
                         ..MotionFrame::new(f.index, f.time_s, pose)
@@ -62,21 +61,6 @@ pub fn body_views(label: &str, clip: &MotionClip) -> Option<[Performer; 2]> {
         view(&PinholeCamera::authors(), "paper's camera"),
         view(&right_front_camera(), "right front"),
     ])
-}
-
-/// The 2-D skeleton joints of `body` through `camera`; `None` if one is behind it.
-pub fn project(camera: &PinholeCamera, body: &Pose3) -> Option<Pose> {
-    let mut pose = Pose::default();
-    for (out, &j3) in pose
-        .joints
-        .iter_mut()
-        .zip(JOINT3_OF_2D.iter())
-        .take(JOINT_COUNT)
-    {
-        let p = DVec3::from_array(body.joints_m[j3].map(f64::from));
-        *out = camera.project(p)?.map(|v| v as f32);
-    }
-    Some(pose)
 }
 
 /// The keyboard top's four corners through `camera` (front bass, front treble, back treble,
@@ -101,6 +85,7 @@ fn keyboard_outline(camera: &PinholeCamera) -> Option<[[f32; 2]; 4]> {
 mod tests {
     use super::*;
     use crate::body::lift::{lift_sequence, LiftBody};
+    use crate::skeleton::Pose;
     use crate::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
 
     #[test]

@@ -42,6 +42,13 @@
 //!     the gains of the style and slow postural drift; the same seed and input give
 //!     bit-identical output, and [`ProceduralPerformer::reset`] replays it.
 //!
+//! 11. **The 3-D body.** The 2-D rig of rules 1-10 is lifted to the seated 3-D body
+//!     ([`crate::body::lift`], fixed bone lengths, the authors' camera) and the frame's pose is
+//!     that body's projection: the performer's 2-D skeleton and its 3-D body
+//!     ([`ProceduralPerformer::body`], [`perform_bodies`]) are one motion, equal to rounding.
+//!     Where the rig draws a bone longer than the body's can look, the body keeps its bone
+//!     length and the skeleton follows the body.
+//!
 //! The sustain pedal moves no joint of the upper body and is ignored.
 
 use std::f32::consts::TAU;
@@ -50,6 +57,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::body::lift::{lift_pose, LiftBody, LiftReport, PinholeCamera};
+use crate::body::Pose3;
 use crate::input::frames::{FrameInput, KeySet};
 use crate::input::hands::{assign_hands, handed_frames, Hand, HandSplitter, HandedFrame};
 use crate::input::metric::{Beat, MetricClass};
@@ -537,6 +546,10 @@ pub struct ProceduralPerformer {
     intensity: f32,
     /// Postural drift: head, torso, left wrist, right wrist.
     drift: [[f32; 2]; 4],
+    /// The camera and body the 2-D rig is lifted with (rule 11).
+    lift: (PinholeCamera, LiftBody),
+    /// The 3-D body of the last frame, metres.
+    body_m: Pose3,
 }
 
 impl ProceduralPerformer {
@@ -575,6 +588,8 @@ impl ProceduralPerformer {
             velocity_mean: 64.0,
             intensity: 0.0,
             drift: [[0.0; 2]; 4],
+            lift: (PinholeCamera::authors(), LiftBody::rest()),
+            body_m: LiftBody::rest().rest,
         }
     }
 
@@ -638,8 +653,28 @@ impl ProceduralPerformer {
         self.advance(now, next, frame.frame.metric)
     }
 
-    /// The motion rules of the module doc, for one frame.
+    /// The seated 3-D body of the last frame (rule 11), metres; the rest body before the
+    /// first frame.
+    pub fn body(&self) -> &Pose3 {
+        &self.body_m
+    }
+
+    /// One frame of rules 1-10 on the 2-D rig, then rule 11: the rig lifted to the 3-D body,
+    /// and the body's projection as the frame's pose.
     fn advance(
+        &mut self,
+        now: [HandNow; 2],
+        next: [Option<NextOnset>; 2],
+        metric: MetricClass,
+    ) -> Pose {
+        let rig_px = self.advance_rig(now, next, metric);
+        let (camera, body) = &self.lift;
+        self.body_m = lift_pose(camera, body, &rig_px, &mut LiftReport::default());
+        camera.project_pose(&self.body_m).unwrap_or(rig_px)
+    }
+
+    /// The motion rules 1-10 of the module doc, for one frame, on the 2-D rig.
+    fn advance_rig(
         &mut self,
         now: [HandNow; 2],
         next: [Option<NextOnset>; 2],
@@ -967,13 +1002,29 @@ pub fn perform(
     style: &Style,
     seed: u64,
 ) -> Vec<Pose> {
+    perform_bodies(notes, beats, frame_count, style, seed)
+        .into_iter()
+        .map(|(pose, _)| pose)
+        .collect()
+}
+
+/// [`perform`] with each frame's 3-D body (rule 11): `(pose in pixels, body in metres)`, the
+/// pose being the body's projection through the authors' camera.
+pub fn perform_bodies(
+    notes: &[Note],
+    beats: &[Beat],
+    frame_count: usize,
+    style: &Style,
+    seed: u64,
+) -> Vec<(Pose, Pose3)> {
     let hands = assign_hands(notes);
     let frames = handed_frames(notes, &hands, beats, frame_count);
     let mut performer = ProceduralPerformer::new(*style, seed);
     (0..frame_count)
         .map(|f| {
             let end = (f + 1 + PERFORM_LOOKAHEAD_FRAMES).min(frame_count);
-            performer.step_handed(&frames[f], &frames[f + 1..end])
+            let pose = performer.step_handed(&frames[f], &frames[f + 1..end]);
+            (pose, *performer.body())
         })
         .collect()
 }
@@ -1539,5 +1590,47 @@ mod tests {
             "calibration off:\n{}",
             failures.join("\n")
         );
+    }
+
+    /// Rule 11: the 2-D pose is the projection of the 3-D body to well under 0.5 px, the
+    /// body's bones keep the lift body's lengths, and the same seed gives the same bodies.
+    #[test]
+    fn the_pose_is_the_projection_of_a_3d_body_with_constant_bones() {
+        use crate::body::PARENT3;
+        let (notes, beats, frames) = little_piece(20.0);
+        let performed = perform_bodies(&notes, &beats, frames, &Style::expressive(), 3);
+        let camera = PinholeCamera::authors();
+        let lengths = LiftBody::rest();
+        for (f, (pose, body)) in performed.iter().enumerate() {
+            let projected = camera.project_pose(body).expect("in front of the camera");
+            for (got, want) in projected.joints.iter().zip(&pose.joints) {
+                let e = (got[0] - want[0]).hypot(got[1] - want[1]);
+                assert!(e < 0.01, "frame {f}: {e} px");
+            }
+            for (j, parent) in PARENT3.iter().enumerate() {
+                let Some(parent) = *parent else { continue };
+                let bone: f32 = (0..3)
+                    .map(|k| (body.joints_m[j][k] - body.joints_m[parent][k]).powi(2))
+                    .sum::<f32>()
+                    .sqrt();
+                assert!(
+                    (f64::from(bone) - lengths.bone_length_m(j)).abs() < 1e-4,
+                    "frame {f}: bone {j} is {bone} m"
+                );
+            }
+        }
+        let again = perform_bodies(&notes, &beats, frames, &Style::expressive(), 3);
+        assert_eq!(performed, again, "deterministic by seed");
+        let other = perform_bodies(&notes, &beats, frames, &Style::expressive(), 4);
+        assert_ne!(performed, other, "another seed, another player");
+        // The body moves in depth too, not only in the image plane.
+        let z: Vec<f32> = performed
+            .iter()
+            .map(|(_, b)| b.joints_m[crate::body::joint3::RIGHT_WRIST][2])
+            .collect();
+        let (lo, hi) = z
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
+        assert!(hi - lo > 0.02, "right wrist depth range {} m", hi - lo);
     }
 }
