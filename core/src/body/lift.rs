@@ -136,9 +136,9 @@ impl LiftBody {
     /// The lengths are what lets 2-D motion be reached: a 2-D bone longer than its 3-D bone
     /// can look is a joint the lift cannot put on its pixel. Over the 81 MIDI files of the
     /// shared ASAP data, the first fit (0.20, 0.288 and 0.229 m) missed 9.0 % of the embedded
-    /// model's joints and 9.9 % of the procedural performer's (mean reprojection 0.46 and
-    /// 0.76 px); these lengths miss 0.01 % and 1.3 % (0.000 and 0.064 px), and 2.7 % of the
-    /// authors' model's on its four example pieces (0.19 px).
+    /// model's joints and 9.9 % of the procedural performer's 2-D rig (mean reprojection 0.46
+    /// and 0.76 px); these lengths miss 0.01 % and 1.3 % (0.000 and 0.064 px), and 2.7 % of
+    /// the authors' model's on its four example pieces (0.19 px).
     pub fn rest() -> Self {
         LiftBody {
             rest: Pose3 {
