@@ -269,11 +269,7 @@ fn loop_restart_replays_and_replaces_the_recording() {
     let osc = OscListener::start();
     let dir = tempfile::tempdir().unwrap();
     let export = dir.path().join("loop.json");
-    let export_text = export.display().to_string();
-    let mut plugin = configured_plugin(&osc, "procedural", |s| {
-        set_field(s, "export-path", json!(export_text));
-        set_field(s, "export-on-stop", json!(true));
-    });
+    let mut plugin = plugin_exporting_on_stop(&osc, &export);
     let mut processor = plugin.activate(48_000.0, 1600);
     // Loop [2 s, 3 s), playing from 2.5 s for 1.5 s: frames 75..89, then 60..89 again.
     let plan = TransportPlan::Playing {
@@ -293,6 +289,16 @@ fn loop_restart_replays_and_replaces_the_recording() {
     assert_eq!(exported.len(), 30, "the loop's 30 frames, each kept once");
     assert_eq!(exported[0]["index"], 60);
     plugin.deactivate(processor);
+}
+
+/// A procedural-mode plugin that exports the arrangement to `path` whenever the transport
+/// stops.
+fn plugin_exporting_on_stop(osc: &OscListener, path: &std::path::Path) -> Plugin {
+    let path = path.display().to_string();
+    configured_plugin(osc, "procedural", |s| {
+        set_field(s, "export-path", json!(path));
+        set_field(s, "export-on-stop", json!(true));
+    })
 }
 
 /// Waits for a file to appear and hold valid JSON.
@@ -392,11 +398,7 @@ fn export_to_a_glb_path_writes_the_rig() {
     let osc = OscListener::start();
     let dir = tempfile::tempdir().unwrap();
     let export = dir.path().join("arrangement.glb");
-    let export_text = export.display().to_string();
-    let mut plugin = configured_plugin(&osc, "procedural", |s| {
-        set_field(s, "export-path", json!(export_text));
-        set_field(s, "export-on-stop", json!(true));
-    });
+    let mut plugin = plugin_exporting_on_stop(&osc, &export);
     let sample_rate = 44_100.0;
     let mut processor = plugin.activate(sample_rate, 512);
     let total = 44_100;
