@@ -303,12 +303,18 @@ fn plugin_exporting_on_stop(osc: &OscListener, path: &std::path::Path) -> Plugin
 
 /// Waits for a file to appear and hold valid JSON.
 fn wait_for_json(path: &std::path::Path) -> serde_json::Value {
+    wait_for_file(path, |path| {
+        let text = std::fs::read_to_string(path).ok()?;
+        serde_json::from_str(&text).ok()
+    })
+}
+
+/// Waits until `read` makes something of the file at `path` (it appears and is complete).
+fn wait_for_file<T>(path: &std::path::Path, read: impl Fn(&std::path::Path) -> Option<T>) -> T {
     let start = std::time::Instant::now();
     loop {
-        if let Ok(text) = std::fs::read_to_string(path) {
-            if let Ok(doc) = serde_json::from_str(&text) {
-                return doc;
-            }
+        if let Some(value) = read(path) {
+            return value;
         }
         assert!(
             start.elapsed() < DEADLINE,
@@ -412,18 +418,7 @@ fn export_to_a_glb_path_writes_the_rig() {
         &test_events(total),
     );
     processor.run(22_050, 512, TransportPlan::Stopped(1.0), &[]);
-    let start = std::time::Instant::now();
-    let gltf = loop {
-        if let Ok(gltf) = gltf::Gltf::open(&export) {
-            break gltf;
-        }
-        assert!(
-            start.elapsed() < DEADLINE,
-            "{} never appeared",
-            export.display()
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    };
+    let gltf = wait_for_file(&export, |path| gltf::Gltf::open(path).ok());
     plugin.deactivate(processor);
     let animation = gltf.document.animations().next().expect("an animation");
     let blob = gltf.blob.as_deref().expect("a BIN chunk");

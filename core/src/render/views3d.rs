@@ -84,7 +84,7 @@ fn keyboard_outline(camera: &PinholeCamera) -> Option<[[f32; 2]; 4]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::body::lift::{lift_sequence, LiftBody};
+    use crate::body::lift::lift_sequence;
     use crate::skeleton::Pose;
     use crate::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
 
@@ -141,7 +141,6 @@ mod tests {
                 .flatten()
                 .all(|v| v.is_finite()));
         }
-        let _ = LiftBody::rest();
         assert!(body_views("plain", &MotionClip::new(CoordFrame::Pixels, None)).is_none());
     }
 }
