@@ -26,20 +26,23 @@
 //!    with fixed upper-arm and forearm lengths, taking the bend seen in every frame of the
 //!    reference (the elbow on the +x side of the shoulder-wrist line: elbows out and back
 //!    from this camera). A wrist target out of reach is pulled in along the arm.
-//! 6. **Torso.** The neck and shoulders lean toward the playing hands by [`Style::lean`]
-//!    times the hands' displacement from their neutral place, and into loud, busy passages
-//!    (a running mean of onset density times velocity); each shoulder is also pulled a little
-//!    toward its own wrist and follows its strikes. The near (left) side moves more.
+//! 6. **Torso.** The head, neck and shoulders follow both wrists' displacement from their
+//!    neutral places through a coupling fitted to real pianists (`TRUNK_FROM_WRISTS`, scaled
+//!    by [`Style::lean`]): reaching up the keyboard brings the head and shoulders forward
+//!    and down, the near (left) shoulder follows both hands. The trunk also leans into loud,
+//!    busy passages (a running mean of onset density times velocity), and each shoulder
+//!    follows its wrist's strikes.
 //! 7. **Beat.** The body sways side to side, switching side on beats (at most every
 //!    `SWAY_MIN_FLIP_S`; on a slow timer when no beats are given), by [`Style::sway_px`].
-//! 8. **Head.** The nose follows the torso, and nods forward and down on downbeats (full
-//!    [`Style::nod_px`]), strong onsets (louder than the running mean, or big chords) and, a
-//!    little, on other beats.
+//! 8. **Head.** The nose follows the torso, and nods forward and down, a few pixels, on
+//!    downbeats (full [`Style::nod_px`]), strong onsets (louder than the running mean, or big
+//!    chords) and, a little, on other beats: real players' heads hardly keep the beat.
 //! 9. **Dynamics.** Every target is followed by a second-order spring-damper (natural
 //!    frequency times [`Style::agility`], damping ratio times [`Style::damping`]) integrated
 //!    at a fixed 1/30 s step, so motion is smooth and slightly springy.
 //! 10. **Individuality.** A seed (ChaCha8) varies body proportions, where the player sits,
-//!     the gains of the style and slow postural drift; the same seed and input give
+//!     the gains of the style and slow postural drift of the head and wrists; the same seed
+//!     and input give
 //!     bit-identical output, and [`ProceduralPerformer::reset`] replays it.
 //!
 //! 11. **The 3-D body.** The 2-D rig of rules 1-10 is lifted to the seated 3-D body
@@ -137,16 +140,43 @@ const NEUTRAL_WRIST_PX: [[f32; 2]; 2] = [[305.4, 386.0], [241.8, 354.3]];
 /// long silences is meaningless), so this is placed by hand, within reach of the arms.
 const REST_OFFSET_PX: [[f32; 2]; 2] = [[30.0, 18.0], [25.0, 12.0]];
 
-/// How much of the torso displacement (lean and sway) each joint takes: the head more than
-/// the neck, the near (left) shoulder more than the far one, as in the reference, where the
-/// left shoulder follows the hands about 1.5 times as much as the right.
+/// How much of the torso displacement (leaning into loud passages, sitting back, sway and
+/// drift) each joint takes: the head more than the neck, the near (left) shoulder more than
+/// the far one, as in the reference.
 const TORSO_GAIN: [f32; JOINT_COUNT] = [1.3, 1.0, 0.75, 0.0, 0.0, 1.25, 0.0, 0.0];
 
-/// Vertical lean per horizontal lean: the reference neck follows the hands' x by 0.3..0.8
-/// and their y by about 0.25.
-const LEAN_Y_RATIO: f32 = 0.6;
-/// Share of its own wrist's displacement that pulls each shoulder.
-const SHOULDER_PULL: f32 = 0.1;
+/// The trunk joints [`TRUNK_FROM_WRISTS`] moves, in its order.
+const TRUNK_JOINTS: [usize; 4] = [
+    joint::NOSE,
+    joint::NECK,
+    joint::RIGHT_SHOULDER,
+    joint::LEFT_SHOULDER,
+];
+
+/// How the trunk follows the hands: px of each trunk joint's `[x, y]` displacement per px of
+/// the wrists' displacement from their neutral places, `[left x, left y, right x, right y]`.
+/// Fitted to the authors' model on the 51 ASAP performances of `../shared/data/asap` by
+/// `cargo run --release --example fit_performer -- REF` (least squares of each coordinate,
+/// per performance about its mean; the fit's r with the reference's own trunk is 0.60 / 0.31
+/// for the nose, 0.69 / 0.62 the neck, 0.60 / 0.29 the right and 0.78 / 0.77 the left
+/// shoulder, x / y). Reaching for the high keys (right wrist to the image left and up)
+/// brings the head and shoulders forward and down; the near shoulder follows both hands.
+const TRUNK_FROM_WRISTS: [[[f32; 4]; 2]; 4] = [
+    [[0.129, 0.056, 0.482, -0.124], [0.117, 0.004, 0.147, -0.495]],
+    [[0.007, 0.282, 0.376, -0.062], [0.040, 0.142, 0.103, -0.201]],
+    [
+        [-0.113, 0.266, 0.454, -0.260],
+        [0.047, -0.059, -0.009, -0.097],
+    ],
+    [[0.146, 0.301, 0.321, 0.081], [0.028, 0.332, 0.208, -0.312]],
+];
+
+/// Share of [`TRUNK_FROM_WRISTS`] the trunk follows by per unit of [`Style::lean`]: the calm
+/// preset (lean 0.4) follows at 1.2 times the fitted coupling, which makes up for a least
+/// squares fit's shrinkage toward zero (by its r) and brings the trunk's spread near the
+/// reference's. Chosen with `pianist compare` (README, "Judging a generator") among values
+/// from 1.5/0.65 to 2.5/0.65, with the drift and nod sizes.
+const TRUNK_FOLLOW_PER_LEAN: f32 = 1.95 / 0.65;
 /// Torso displacement when both hands rest: sitting back, away from the keyboard.
 const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
 /// Torso displacement per unit of playing intensity: leaning into loud, busy passages,
@@ -162,8 +192,6 @@ const INTENSITY_MAX: f32 = 2.0;
 const SHOULDER_LIFT_SHARE: f32 = 0.3;
 /// Direction of a nod: forward (toward the keyboard, image left) and down.
 const NOD_DIR: [f32; 2] = [-0.3, 0.954];
-/// Extra head turn toward the playing hands, per px of their displacement.
-const HEAD_LOOK: f32 = 0.15;
 
 /// Strike depth at full velocity and amplitude 1, px down.
 const STRIKE_DEPTH_PX: f32 = 9.0;
@@ -183,7 +211,7 @@ const WRIST_HZ: f32 = 3.0;
 const WRIST_ZETA: f32 = 0.85;
 const LIFT_HZ: f32 = 6.0;
 const LIFT_ZETA: f32 = 0.45;
-const TORSO_HZ: f32 = 0.7;
+const TORSO_HZ: f32 = 1.05;
 const TORSO_ZETA: f32 = 1.0;
 const SWAY_HZ: f32 = 0.9;
 const SWAY_ZETA: f32 = 0.8;
@@ -215,8 +243,13 @@ const STRONG_CHORD_NOTES: usize = 3;
 const VELOCITY_MEAN_RATE: f32 = 0.1;
 
 /// Slow postural drift (Ornstein-Uhlenbeck): standard deviation px and time constant s,
-/// for the head, the torso and each wrist.
-const DRIFT: [(f32, f32); 3] = [(6.0, 1.2), (4.0, 2.0), (2.0, 0.5)];
+/// for the head and each wrist. The wrists' keeps them from ever freezing and moves them
+/// across the keyboard line as well as along it, as real wrists do. The torso has none: a
+/// wander of its own, unrelated to the music, was what most set the performer apart from
+/// the authors' model (dropping the torso's 4 px raised the mean r from 0.38 to 0.42).
+const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (5.0, 0.45)];
+/// Share of its drift a wrist keeps at rest in the lap.
+const REST_DRIFT_SHARE: f32 = 0.5;
 
 /// Seeded variation: body proportions (share), where the player sits (px), where the
 /// keyboard is relative to the player (px), style gains (share), spring frequencies (share).
@@ -265,7 +298,8 @@ pub fn wrist_over_key_px(hand: Hand, pitch: f32) -> [f32; 2] {
 pub struct Style {
     /// Scale of the wrist lift before onsets and the strike depth (1 = calibrated).
     pub amplitude: f32,
-    /// Torso lean toward the hands: px of neck displacement per px of hand displacement.
+    /// How much the trunk follows the hands: the calm preset's 0.4 follows at 1.2 times
+    /// the coupling fitted to the authors' model (`TRUNK_FROM_WRISTS`), proportionally.
     pub lean: f32,
     /// Head nod on a downbeat, px.
     pub nod_px: f32,
@@ -288,7 +322,7 @@ impl Default for Style {
         Style {
             amplitude: 1.0,
             lean: 0.65,
-            nod_px: 30.0,
+            nod_px: 3.0,
             sway_px: 12.0,
             agility: 1.0,
             damping: 1.0,
@@ -307,7 +341,7 @@ impl Style {
         Style {
             amplitude: 0.65,
             lean: 0.4,
-            nod_px: 13.0,
+            nod_px: 1.3,
             sway_px: 6.0,
             agility: 0.8,
             damping: 1.25,
@@ -322,7 +356,7 @@ impl Style {
         Style {
             amplitude: 1.4,
             lean: 0.85,
-            nod_px: 36.0,
+            nod_px: 6.0,
             sway_px: 17.0,
             agility: 1.25,
             damping: 0.75,
@@ -470,6 +504,8 @@ struct HandState {
     wrist: Spring,
     /// Lift and strike offset of the wrist (image y; negative = up).
     lift: Spring,
+    /// The wrist's displacement from its neutral place as the slower trunk follows it.
+    trunk_follow: Spring,
     /// Frames left holding the strike.
     press_frames: u8,
     /// Depth of the current strike, px.
@@ -544,8 +580,8 @@ pub struct ProceduralPerformer {
     velocity_mean: f32,
     /// Running mean of onset density times velocity (1 = [`INTENSITY_ONSETS_PER_S`] loud).
     intensity: f32,
-    /// Postural drift: head, torso, left wrist, right wrist.
-    drift: [[f32; 2]; 4],
+    /// Postural drift: head, left wrist, right wrist.
+    drift: [[f32; 2]; 3],
     /// The camera and body the 2-D rig is lifted with (rule 11).
     lift: (PinholeCamera, LiftBody),
     /// The 3-D body of the last frame, metres.
@@ -564,6 +600,7 @@ impl ProceduralPerformer {
             resting: true,
             wrist: Spring::at(body.rest_wrist_px[h]),
             lift: Spring::at([0.0; 2]),
+            trunk_follow: Spring::at(sub(body.rest_wrist_px[h], body.neutral_wrist_px[h])),
             press_frames: 0,
             press_depth_px: 0.0,
         };
@@ -587,7 +624,7 @@ impl ProceduralPerformer {
             frames_since_nod: u32::MAX / 2,
             velocity_mean: 64.0,
             intensity: 0.0,
-            drift: [[0.0; 2]; 4],
+            drift: [[0.0; 2]; 3],
             lift: (PinholeCamera::authors(), LiftBody::rest()),
             body_m: LiftBody::rest().rest,
         }
@@ -731,11 +768,17 @@ impl ProceduralPerformer {
                 -HOVER_PX * style.amplitude
             };
             let target = if hand.resting {
-                body.rest_wrist_px[h]
+                add(
+                    body.rest_wrist_px[h],
+                    scale(self.drift[1 + h], REST_DRIFT_SHARE),
+                )
             } else {
                 add(
-                    wrist_over_key_px(Hand::BOTH[h], hand.pitch),
-                    body.keyboard_shift_px,
+                    add(
+                        wrist_over_key_px(Hand::BOTH[h], hand.pitch),
+                        body.keyboard_shift_px,
+                    ),
+                    self.drift[1 + h],
                 )
             };
             hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
@@ -744,17 +787,16 @@ impl ProceduralPerformer {
         }
         let playing = self.hands.iter().any(|h| !h.resting);
 
-        // Torso lean toward the playing hands; sitting back when both rest.
-        let mut hand_offset = [0.0f32; 2];
+        // The trunk follows both wrists (rule 6); leaning into loud passages; sitting back
+        // when both hands rest.
         let mut playing_hands = 0.0;
-        for (h, hand) in self.hands.iter().enumerate() {
+        for (h, hand) in self.hands.iter_mut().enumerate() {
             if !hand.resting {
-                hand_offset = add(hand_offset, sub(hand.wrist.pos, body.neutral_wrist_px[h]));
                 playing_hands += 1.0;
             }
-        }
-        if playing_hands > 0.0 {
-            hand_offset = scale(hand_offset, 1.0 / playing_hands);
+            let displacement = sub(hand.wrist.pos, body.neutral_wrist_px[h]);
+            hand.trunk_follow
+                .step(displacement, TORSO_HZ * freq, TORSO_ZETA * zeta);
         }
         let lean = style.lean * body.gain[0];
         let loudness = now[0].loudness + now[1].loudness;
@@ -763,12 +805,8 @@ impl ProceduralPerformer {
         let lean_into = self.intensity.min(INTENSITY_MAX) * lean / Style::default().lean;
         let resting_share = (2.0 - playing_hands) / 2.0;
         let torso_target = [
-            lean * hand_offset[0]
-                + lean_into * INTENSITY_LEAN_PX[0]
-                + resting_share * REST_SIT_BACK_PX[0],
-            LEAN_Y_RATIO * lean * hand_offset[1]
-                + lean_into * INTENSITY_LEAN_PX[1]
-                + resting_share * REST_SIT_BACK_PX[1],
+            lean_into * INTENSITY_LEAN_PX[0] + resting_share * REST_SIT_BACK_PX[0],
+            lean_into * INTENSITY_LEAN_PX[1] + resting_share * REST_SIT_BACK_PX[1],
         ];
         self.torso
             .step(torso_target, TORSO_HZ * freq, TORSO_ZETA * zeta);
@@ -845,11 +883,7 @@ impl ProceduralPerformer {
             .step([nod_target, 0.0], NOD_HZ * freq, NOD_ZETA * zeta);
 
         // Postural drift.
-        for (d, &(sigma_px, tau_s)) in self
-            .drift
-            .iter_mut()
-            .zip(&[DRIFT[0], DRIFT[1], DRIFT[2], DRIFT[2]])
-        {
+        for (d, &(sigma_px, tau_s)) in self.drift.iter_mut().zip(&[DRIFT[0], DRIFT[1], DRIFT[1]]) {
             let decay = FRAME_DT_S / tau_s;
             let kick = sigma_px * (2.0 * decay).sqrt() * 3f32.sqrt();
             for v in d.iter_mut() {
@@ -858,7 +892,7 @@ impl ProceduralPerformer {
         }
 
         // Compose the pose.
-        let body_shift = add(add(self.torso.pos, self.sway.pos), self.drift[1]);
+        let body_shift = add(self.torso.pos, self.sway.pos);
         let mut joints = [[0.0f32; 2]; JOINT_COUNT];
         for j in [
             joint::NECK,
@@ -868,20 +902,25 @@ impl ProceduralPerformer {
         ] {
             joints[j] = add(body.neutral_px[j], scale(body_shift, TORSO_GAIN[j]));
         }
+        let followed = [
+            self.hands[0].trunk_follow.pos[0],
+            self.hands[0].trunk_follow.pos[1],
+            self.hands[1].trunk_follow.pos[0],
+            self.hands[1].trunk_follow.pos[1],
+        ];
+        let coupling = lean * TRUNK_FOLLOW_PER_LEAN;
+        for (&j, per_axis) in TRUNK_JOINTS.iter().zip(&TRUNK_FROM_WRISTS) {
+            for (xy, gains) in joints[j].iter_mut().zip(per_axis) {
+                let follow: f32 = gains.iter().zip(followed).map(|(g, d)| g * d).sum();
+                *xy += coupling * follow;
+            }
+        }
         let nod = self.nod.pos[0];
-        joints[joint::NOSE] = add(
-            joints[joint::NOSE],
-            add(
-                add(scale(NOD_DIR, nod), self.drift[0]),
-                scale(hand_offset, HEAD_LOOK),
-            ),
-        );
+        joints[joint::NOSE] = add(joints[joint::NOSE], add(scale(NOD_DIR, nod), self.drift[0]));
         for (h, hand) in self.hands.iter().enumerate() {
             let [s, e, w] = ARM_JOINTS[h];
-            let pull = sub(hand.wrist.pos, body.neutral_wrist_px[h]);
-            joints[s] = add(joints[s], scale(pull, SHOULDER_PULL));
             joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];
-            let wrist_target = add(add(hand.wrist.pos, hand.lift.pos), self.drift[2 + h]);
+            let wrist_target = add(hand.wrist.pos, hand.lift.pos);
             let (elbow, wrist) = two_link_ik(joints[s], wrist_target, body.arm_px[h]);
             joints[e] = elbow;
             joints[w] = wrist;
@@ -1202,8 +1241,8 @@ mod tests {
             performer.rest_wrist_px(Hand::Left),
             performer.rest_wrist_px(Hand::Right),
         ];
-        // Playing at 1.0 s: away from rest.
-        assert!(dist(poses[28].joints[joint::RIGHT_WRIST], rest[1]) > 30.0);
+        // Playing at 1.0 s: away from rest (27.7 px from the neutral place over pitch 72).
+        assert!(dist(poses[28].joints[joint::RIGHT_WRIST], rest[1]) > 20.0);
         // Silence from 1.0 s: at rest well after 1.5 s (drift only).
         for f in [110, 140, 155] {
             assert!(
@@ -1332,6 +1371,7 @@ mod tests {
         let calm_head = Style {
             sway_px: 0.0,
             lean: 0.0,
+            nod_px: 30.0,
             ..Style::default()
         };
         let poses = perform(&notes, &beats, 600, &calm_head, 8);

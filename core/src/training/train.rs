@@ -3,7 +3,8 @@
 //!
 //! Stage 1 (the first `joint_only_epochs`): L1 on joints with weight decay 1e-8. Stage 2: L1 on
 //! joints plus L1 on the 7 limb displacements (paper eq. 2). Missing or low-confidence joints
-//! are masked out of both terms. Recordings are laid end to end into `batch_size` parallel
+//! are masked out of both terms. Beyond the paper, `motion_weight` adds a term in both stages
+//! that asks each chunk for the target's spread and speed ([`TrainConfig::motion_weight`]). Recordings are laid end to end into `batch_size` parallel
 //! streams cut into `chunk_frames`-frame chunks; the LSTM state runs on from chunk to chunk of a
 //! stream (detached) and restarts where a recording starts. Streams are balanced: when a few
 //! long recordings would leave most streams empty, their last chunks move to the short streams.
@@ -66,7 +67,18 @@ pub struct TrainConfig {
     pub metric: MetricModeSetting,
     /// Stop after this many optimizer steps in all (for tests); `None` = no limit.
     pub max_steps: Option<usize>,
+    /// Weight of the motion-statistics term (0 = the paper's loss): per chunk and
+    /// coordinate, the L1 gap between the predicted and the target standard deviation over
+    /// the chunk's frames, plus [`SPEED_TERM_FRAMES`] times the gap between their mean
+    /// absolute frame-to-frame steps. L1 on positions pulls an uncertain network toward the
+    /// median pose, which halves the motion; this term asks for the target's amount of
+    /// motion without asking when it happens.
+    pub motion_weight: f32,
 }
+
+/// Frames that weigh a chunk's mean step against its standard deviation in the motion term
+/// (a step is about a tenth of the spread in this data).
+pub const SPEED_TERM_FRAMES: f32 = 10.0;
 
 /// Largest chunk of truncated backpropagation accepted, in frames (a minute at 30 fps).
 pub const MAX_CHUNK_FRAMES: usize = 1800;
@@ -108,6 +120,12 @@ impl TrainConfig {
         if self.epochs == 0 {
             return bad("--epochs 0: expected at least one epoch".into());
         }
+        if !(self.motion_weight.is_finite() && (0.0..=100.0).contains(&self.motion_weight)) {
+            return bad(format!(
+                "--motion-weight {}: expected a number from 0 to 100",
+                self.motion_weight
+            ));
+        }
         Ok(())
     }
 }
@@ -144,6 +162,7 @@ impl Default for TrainConfig {
             seed: 1,
             metric: MetricModeSetting::On,
             max_steps: None,
+            motion_weight: 0.0,
         }
     }
 }
@@ -294,6 +313,9 @@ struct StepBatch {
     limb_mask: Vec<f32>,
     /// Per stream: 0 where the state restarts.
     keep_state: Vec<f32>,
+    /// Per stream: 1 when its chunk is whole and every joint of it valid (the motion term's
+    /// standard deviations and steps are taken over such chunks only).
+    whole_chunk: Vec<f32>,
     /// Frames with at least one valid joint (the loss averages over these).
     valid_frames: usize,
     /// Frames of recordings in the step (the chunks' frames, not the empty slots).
@@ -317,6 +339,7 @@ fn build_step(
         mask: vec![0.0; n * POSE_VALUES],
         limb_mask: vec![0.0; n * LIMBS.len() * 2],
         keep_state: vec![1.0; b],
+        whole_chunk: vec![0.0; b],
         valid_frames: 0,
         frames: 0,
     };
@@ -341,6 +364,10 @@ fn build_step(
             roll,
             metric,
         );
+        let end = chunk.start + t_len;
+        if end <= rec.frames.len() && rec.valid[chunk.start..end].iter().flatten().all(|&v| v) {
+            batch.whole_chunk[s] = 1.0;
+        }
         for t in 0..t_len {
             let f = chunk.start + t;
             if f >= rec.frames.len() {
@@ -375,11 +402,27 @@ fn limbs(poses: Tensor<2>) -> Tensor<2> {
     Tensor::cat(parts, 1)
 }
 
-/// The paper's loss on one batch; returns (loss, joint L1 per valid coordinate).
+/// Per chunk and coordinate of `[chunks, frames, 16]` poses: the standard deviation over the
+/// frames and the mean absolute step, `[chunks, 1, 16]` each.
+fn motion_stats(poses: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+    let t_len = poses.dims()[1];
+    let mean = poses.clone().mean_dim(1);
+    let std = (poses.clone() - mean)
+        .powi_scalar(2)
+        .mean_dim(1)
+        .add_scalar(1e-8)
+        .sqrt();
+    let steps = poses.clone().narrow(1, 1, t_len - 1) - poses.narrow(1, 0, t_len - 1);
+    (std, steps.abs().mean_dim(1))
+}
+
+/// The paper's loss on one batch (plus the motion term when `motion_weight` > 0); returns
+/// (loss, joint L1 per valid coordinate).
 fn loss(
     pred: Tensor<2>,
     batch: &StepBatch,
     limb_term: bool,
+    motion_weight: f32,
     device: &Device,
 ) -> (Tensor<1>, Tensor<1>) {
     let n = batch.target.len() / POSE_VALUES;
@@ -395,8 +438,27 @@ fn loss(
     let coords = batch.mask.iter().sum::<f32>().max(1.0) as f64;
     let joint_abs = (pred.clone() - target.clone()).abs() * mask;
     // Per frame: the sum over its 16 values, averaged over frames (as torch_ref).
-    let joint_loss = joint_abs.clone().sum() / frames;
+    let mut joint_loss = joint_abs.clone().sum() / frames;
     let joint_mae = joint_abs.sum().detach() / coords;
+    let chunks = batch.whole_chunk.len();
+    let t_len = n / chunks.max(1);
+    let whole_chunks: f32 = batch.whole_chunk.iter().sum();
+    if motion_weight > 0.0 && t_len > 1 && whole_chunks > 0.0 {
+        let whole: Tensor<3> = Tensor::from_data(
+            TensorData::new(batch.whole_chunk.clone(), [chunks, 1, 1]),
+            device,
+        );
+        let (pred_std, pred_step) =
+            motion_stats(pred.clone().reshape([chunks, t_len, POSE_VALUES]));
+        let (target_std, target_step) =
+            motion_stats(target.clone().reshape([chunks, t_len, POSE_VALUES]));
+        let gap = (pred_std - target_std).abs()
+            + (pred_step - target_step)
+                .abs()
+                .mul_scalar(SPEED_TERM_FRAMES);
+        // Per chunk: the sum over its 16 coordinates, averaged over whole chunks.
+        joint_loss = joint_loss + (gap * whole).sum().mul_scalar(motion_weight / whole_chunks);
+    }
     if !limb_term {
         return (joint_loss, joint_mae);
     }
@@ -525,7 +587,13 @@ pub fn train(
             );
             let (out, new_state) = net.forward_strips(roll, metric, config.chunk_frames, state);
             state = Some(new_state.detach());
-            let (loss_value, mae) = loss(out.reshape([n, POSE_VALUES]), &batch, limb_term, &device);
+            let (loss_value, mae) = loss(
+                out.reshape([n, POSE_VALUES]),
+                &batch,
+                limb_term,
+                config.motion_weight,
+                &device,
+            );
             let loss_host = to_vec(loss_value.clone())[0] as f64;
             if !loss_host.is_finite() {
                 return Err(TrainError::Diverged { epoch: epoch + 1 });
@@ -693,6 +761,58 @@ mod tests {
         )
         .unwrap();
         assert_eq!(h[0].loss, 0.0);
+    }
+
+    #[test]
+    fn the_motion_term_asks_for_the_targets_spread_and_speed() {
+        let device = training_device();
+        let (chunks, t_len) = (2, 8);
+        let n = chunks * t_len;
+        // Targets swing; a still prediction at their mean has the same joint L1 either way.
+        let target: Vec<f32> = (0..n * POSE_VALUES)
+            .map(|i| {
+                if (i / POSE_VALUES) % 2 == 0 {
+                    0.5
+                } else {
+                    -0.5
+                }
+            })
+            .collect();
+        let batch = StepBatch {
+            roll: Vec::new(),
+            metric: Vec::new(),
+            target: target.clone(),
+            mask: vec![1.0; n * POSE_VALUES],
+            limb_mask: vec![1.0; n * LIMBS.len() * 2],
+            keep_state: vec![1.0; chunks],
+            whole_chunk: vec![1.0; chunks],
+            valid_frames: n,
+            frames: n,
+        };
+        let eval = |pred: &[f32], weight: f32| {
+            let pred = Tensor::from_data(TensorData::new(pred.to_vec(), [n, POSE_VALUES]), &device);
+            to_vec(loss(pred, &batch, false, weight, &device).0)[0]
+        };
+        let still = vec![0.0; n * POSE_VALUES];
+        assert!((eval(&still, 0.0) - 8.0).abs() < 1e-4);
+        // Spread 0.5 and step 1 per coordinate missing: 16 x (0.5 + 10 x 1) per chunk.
+        let expected = 8.0 + 2.0 * 16.0 * 10.5;
+        assert!(
+            (eval(&still, 2.0) - expected).abs() < 1e-2,
+            "{}",
+            eval(&still, 2.0)
+        );
+        // The target itself pays nothing, with or without the term.
+        assert!(eval(&target, 2.0).abs() < 1e-3);
+        // A part chunk (the end of a recording) leaves the term out.
+        let mut part = batch.whole_chunk.clone();
+        part.fill(0.0);
+        let batch = StepBatch {
+            whole_chunk: part,
+            ..batch
+        };
+        let pred = Tensor::from_data(TensorData::new(still, [n, POSE_VALUES]), &device);
+        assert!((to_vec(loss(pred, &batch, false, 2.0, &device).0)[0] - 8.0).abs() < 1e-4);
     }
 
     #[test]
