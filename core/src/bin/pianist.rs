@@ -295,10 +295,14 @@ struct TrainArgs {
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     learning_rate: f64,
-    /// Weight of the motion term (0 = the paper's loss): asks each chunk for the target's
-    /// spread and speed, so the network keeps the motion L1 alone halves.
+    /// Weight of the spread term (0 = the paper's loss): asks each chunk for the target's
+    /// standard deviation per coordinate, so the network keeps the motion L1 alone shrinks.
     #[arg(long, default_value_t = 0.0)]
-    motion_weight: f32,
+    spread_weight: f32,
+    /// Weight of the speed term (0 = the paper's loss): asks each chunk for the target's
+    /// mean frame-to-frame step per coordinate.
+    #[arg(long, default_value_t = 0.0)]
+    speed_weight: f32,
     /// Seed (initialization and order): the same seed gives the same model.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -694,7 +698,8 @@ fn run_train(args: TrainArgs) -> Result<()> {
         chunk_frames: args.chunk_frames,
         batch_size: args.batch_size,
         learning_rate: args.learning_rate,
-        motion_weight: args.motion_weight,
+        spread_weight: args.spread_weight,
+        speed_weight: args.speed_weight,
         seed: args.seed,
         metric: if args.data.no_metric {
             MetricModeSetting::Off
@@ -803,7 +808,8 @@ fn check_train_options(args: &TrainArgs) -> Result<()> {
         chunk_frames: args.chunk_frames,
         batch_size: args.batch_size,
         learning_rate: args.learning_rate,
-        motion_weight: args.motion_weight,
+        spread_weight: args.spread_weight,
+        speed_weight: args.speed_weight,
         ..Default::default()
     }
     .validate()?;

@@ -3,8 +3,9 @@
 //!
 //! Stage 1 (the first `joint_only_epochs`): L1 on joints with weight decay 1e-8. Stage 2: L1 on
 //! joints plus L1 on the 7 limb displacements (paper eq. 2). Missing or low-confidence joints
-//! are masked out of both terms. Beyond the paper, `motion_weight` adds a term in both stages
-//! that asks each chunk for the target's spread and speed ([`TrainConfig::motion_weight`]). Recordings are laid end to end into `batch_size` parallel
+//! are masked out of both terms. Beyond the paper, two terms in both stages can ask each chunk
+//! for the target's spread and speed ([`TrainConfig::spread_weight`],
+//! [`TrainConfig::speed_weight`]).
 //! streams cut into `chunk_frames`-frame chunks; the LSTM state runs on from chunk to chunk of a
 //! stream (detached) and restarts where a recording starts. Streams are balanced: when a few
 //! long recordings would leave most streams empty, their last chunks move to the short streams.
@@ -67,18 +68,16 @@ pub struct TrainConfig {
     pub metric: MetricModeSetting,
     /// Stop after this many optimizer steps in all (for tests); `None` = no limit.
     pub max_steps: Option<usize>,
-    /// Weight of the motion-statistics term (0 = the paper's loss): per chunk and
-    /// coordinate, the L1 gap between the predicted and the target standard deviation over
-    /// the chunk's frames, plus [`SPEED_TERM_FRAMES`] times the gap between their mean
-    /// absolute frame-to-frame steps. L1 on positions pulls an uncertain network toward the
-    /// median pose, which halves the motion; this term asks for the target's amount of
-    /// motion without asking when it happens.
-    pub motion_weight: f32,
+    /// Weight of the spread term (0 = the paper's loss): per chunk and coordinate, the L1
+    /// gap between the predicted and the target standard deviation over the chunk's frames.
+    /// L1 on positions pulls an uncertain network toward the median pose, which shrinks the
+    /// motion; this term asks for the target's amount of motion without asking when it
+    /// happens.
+    pub spread_weight: f32,
+    /// Weight of the speed term (0 = the paper's loss): per chunk and coordinate, the L1 gap
+    /// between the predicted and the target mean absolute frame-to-frame step.
+    pub speed_weight: f32,
 }
-
-/// Frames that weigh a chunk's mean step against its standard deviation in the motion term
-/// (a step is about a tenth of the spread in this data).
-pub const SPEED_TERM_FRAMES: f32 = 10.0;
 
 /// Largest chunk of truncated backpropagation accepted, in frames (a minute at 30 fps).
 pub const MAX_CHUNK_FRAMES: usize = 1800;
@@ -120,11 +119,13 @@ impl TrainConfig {
         if self.epochs == 0 {
             return bad("--epochs 0: expected at least one epoch".into());
         }
-        if !(self.motion_weight.is_finite() && (0.0..=100.0).contains(&self.motion_weight)) {
-            return bad(format!(
-                "--motion-weight {}: expected a number from 0 to 100",
-                self.motion_weight
-            ));
+        for (name, weight) in [
+            ("--spread-weight", self.spread_weight),
+            ("--speed-weight", self.speed_weight),
+        ] {
+            if !(weight.is_finite() && (0.0..=100.0).contains(&weight)) {
+                return bad(format!("{name} {weight}: expected a number from 0 to 100"));
+            }
         }
         Ok(())
     }
@@ -162,7 +163,8 @@ impl Default for TrainConfig {
             seed: 1,
             metric: MetricModeSetting::On,
             max_steps: None,
-            motion_weight: 0.0,
+            spread_weight: 0.0,
+            speed_weight: 0.0,
         }
     }
 }
@@ -416,13 +418,13 @@ fn motion_stats(poses: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
     (std, steps.abs().mean_dim(1))
 }
 
-/// The paper's loss on one batch (plus the motion term when `motion_weight` > 0); returns
-/// (loss, joint L1 per valid coordinate).
+/// The paper's loss on one batch, plus the spread and speed terms at `[spread, speed]`
+/// weights when they are above 0; returns (loss, joint L1 per valid coordinate).
 fn loss(
     pred: Tensor<2>,
     batch: &StepBatch,
     limb_term: bool,
-    motion_weight: f32,
+    [spread_weight, speed_weight]: [f32; 2],
     device: &Device,
 ) -> (Tensor<1>, Tensor<1>) {
     let n = batch.target.len() / POSE_VALUES;
@@ -443,7 +445,7 @@ fn loss(
     let chunks = batch.whole_chunk.len();
     let t_len = n / chunks.max(1);
     let whole_chunks: f32 = batch.whole_chunk.iter().sum();
-    if motion_weight > 0.0 && t_len > 1 && whole_chunks > 0.0 {
+    if (spread_weight > 0.0 || speed_weight > 0.0) && t_len > 1 && whole_chunks > 0.0 {
         let whole: Tensor<3> = Tensor::from_data(
             TensorData::new(batch.whole_chunk.clone(), [chunks, 1, 1]),
             device,
@@ -452,12 +454,10 @@ fn loss(
             motion_stats(pred.clone().reshape([chunks, t_len, POSE_VALUES]));
         let (target_std, target_step) =
             motion_stats(target.clone().reshape([chunks, t_len, POSE_VALUES]));
-        let gap = (pred_std - target_std).abs()
-            + (pred_step - target_step)
-                .abs()
-                .mul_scalar(SPEED_TERM_FRAMES);
+        let gap = (pred_std - target_std).abs().mul_scalar(spread_weight)
+            + (pred_step - target_step).abs().mul_scalar(speed_weight);
         // Per chunk: the sum over its 16 coordinates, averaged over whole chunks.
-        joint_loss = joint_loss + (gap * whole).sum().mul_scalar(motion_weight / whole_chunks);
+        joint_loss = joint_loss + (gap * whole).sum().div_scalar(whole_chunks);
     }
     if !limb_term {
         return (joint_loss, joint_mae);
@@ -591,7 +591,7 @@ pub fn train(
                 out.reshape([n, POSE_VALUES]),
                 &batch,
                 limb_term,
-                config.motion_weight,
+                [config.spread_weight, config.speed_weight],
                 &device,
             );
             let loss_host = to_vec(loss_value.clone())[0] as f64;
@@ -789,21 +789,18 @@ mod tests {
             valid_frames: n,
             frames: n,
         };
-        let eval = |pred: &[f32], weight: f32| {
+        let eval = |pred: &[f32], weight: [f32; 2]| {
             let pred = Tensor::from_data(TensorData::new(pred.to_vec(), [n, POSE_VALUES]), &device);
             to_vec(loss(pred, &batch, false, weight, &device).0)[0]
         };
         let still = vec![0.0; n * POSE_VALUES];
-        assert!((eval(&still, 0.0) - 8.0).abs() < 1e-4);
-        // Spread 0.5 and step 1 per coordinate missing: 16 x (0.5 + 10 x 1) per chunk.
-        let expected = 8.0 + 2.0 * 16.0 * 10.5;
-        assert!(
-            (eval(&still, 2.0) - expected).abs() < 1e-2,
-            "{}",
-            eval(&still, 2.0)
-        );
-        // The target itself pays nothing, with or without the term.
-        assert!(eval(&target, 2.0).abs() < 1e-3);
+        assert!((eval(&still, [0.0, 0.0]) - 8.0).abs() < 1e-4);
+        // Spread 0.5 and step 1 per coordinate missing: 16 x (2 x 0.5 + 3 x 1) per chunk.
+        let both = eval(&still, [2.0, 3.0]);
+        assert!((both - (8.0 + 16.0 * 4.0)).abs() < 1e-2, "{both}");
+        assert!((eval(&still, [2.0, 0.0]) - 24.0).abs() < 1e-2);
+        // The target itself pays nothing, with or without the terms.
+        assert!(eval(&target, [2.0, 3.0]).abs() < 1e-3);
         // A part chunk (the end of a recording) leaves the term out.
         let mut part = batch.whole_chunk.clone();
         part.fill(0.0);
@@ -812,7 +809,7 @@ mod tests {
             ..batch
         };
         let pred = Tensor::from_data(TensorData::new(still, [n, POSE_VALUES]), &device);
-        assert!((to_vec(loss(pred, &batch, false, 2.0, &device).0)[0] - 8.0).abs() < 1e-4);
+        assert!((to_vec(loss(pred, &batch, false, [2.0, 3.0], &device).0)[0] - 8.0).abs() < 1e-4);
     }
 
     #[test]
