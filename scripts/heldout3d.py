@@ -1,0 +1,52 @@
+"""3-D error of a model against the procedural performer's own 3-D body on MIDI it never saw.
+
+The model's skeleton is lifted to the seated body (`pianist generate --body3d`); the performer
+(calm, seed 1) makes its body directly. Prints the mean joint distance in mm over all frames,
+and the same for the performer's own mean 3-D pose per file (a statue), per joint too.
+
+    python3 scripts/heldout3d.py target/release/pianist embedded \
+        $(find ../shared/data/asap -name '*.mid' ! -name midi_score.mid | sort | awk 'NR%10==1')
+
+Needs numpy.
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+
+def body(pianist, midi, out, *generator):
+    subprocess.run([pianist, "generate", midi, *generator, "--body3d", "--out", out],
+                   check=True, capture_output=True)
+    with open(out) as f:
+        motion = json.load(f)
+    return np.array([frame["body_m"] for frame in motion["frames"]]), motion["body_joints"]
+
+
+def main():
+    if len(sys.argv) < 4:
+        sys.exit("usage: heldout3d.py PIANIST MODEL MIDI...")
+    pianist, model, midis = sys.argv[1], sys.argv[2], sys.argv[3:]
+    error_sum, statue_sum, frames = 0.0, 0.0, 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, midi in enumerate(midis):
+            a, names = body(pianist, midi, os.path.join(tmp, f"a{i}.json"), "--model", model)
+            b, _ = body(pianist, midi, os.path.join(tmp, f"b{i}.json"),
+                        "--generator", "procedural")
+            n = min(len(a), len(b))
+            a, b = a[:n], b[:n]
+            error_sum = error_sum + np.linalg.norm(a - b, axis=2).sum(0)
+            statue_sum = statue_sum + np.linalg.norm(b.mean(0) - b, axis=2).sum(0)
+            frames += n
+    error_mm = error_sum / frames * 1000
+    statue_mm = statue_sum / frames * 1000
+    print(f"{len(midis)} files, {frames} frames: mean joint error {error_mm.mean():.1f} mm "
+          f"(the performer's mean pose: {statue_mm.mean():.1f} mm)")
+    print(" ".join(f"{n}:{e:.0f}/{s:.0f}" for n, e, s in zip(names, error_mm, statue_mm)))
+
+
+if __name__ == "__main__":
+    main()
