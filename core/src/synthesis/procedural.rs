@@ -1334,7 +1334,8 @@ mod tests {
 
     #[test]
     fn torso_leans_toward_the_playing_hands() {
-        let neck_x = |pitch: u8, hand: Hand| {
+        // The mean pose over frames 80..100 of a hand repeating one key.
+        let settled = |pitch: u8, hand: Hand| {
             let notes: Vec<Note> = (0..12)
                 .map(|i| note(0.5 + 0.25 * i as f64, 0.7 + 0.25 * i as f64, pitch, 80))
                 .collect();
@@ -1343,15 +1344,27 @@ mod tests {
             let poses: Vec<Pose> = (0..frames.len())
                 .map(|f| p.step_handed(&frames[f], &frames[f + 1..(f + 16).min(frames.len())]))
                 .collect();
-            poses[80..100]
-                .iter()
-                .map(|p| p.joints[joint::NECK][0])
-                .sum::<f32>()
-                / 20.0
+            let mut mean = [[0.0f32; 2]; JOINT_COUNT];
+            for pose in &poses[80..100] {
+                for (m, xy) in mean.iter_mut().zip(pose.joints) {
+                    *m = add(*m, scale(xy, 1.0 / 20.0));
+                }
+            }
+            mean
         };
-        // High right-hand notes lie to the image left: the neck follows them there.
-        assert!(neck_x(96, Hand::Right) + 10.0 < neck_x(64, Hand::Right));
-        assert!(neck_x(28, Hand::Left) > neck_x(52, Hand::Left) + 10.0);
+        let (high, middle) = (settled(96, Hand::Right), settled(64, Hand::Right));
+        // High right-hand notes lie to the image left: the neck and the near shoulder follow
+        // them there, and the head comes forward and down (TRUNK_FROM_WRISTS).
+        assert!(high[joint::NECK][0] + 10.0 < middle[joint::NECK][0]);
+        assert!(high[joint::LEFT_SHOULDER][0] + 10.0 < middle[joint::LEFT_SHOULDER][0]);
+        assert!(
+            high[joint::NOSE][1] > middle[joint::NOSE][1] + 5.0,
+            "nose y {} high vs {} middle",
+            high[joint::NOSE][1],
+            middle[joint::NOSE][1]
+        );
+        let (low, middle) = (settled(28, Hand::Left), settled(52, Hand::Left));
+        assert!(low[joint::NECK][0] > middle[joint::NECK][0] + 10.0);
     }
 
     #[test]
