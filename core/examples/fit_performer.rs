@@ -30,7 +30,7 @@ const TRUNK: [usize; 4] = [
     joint::LEFT_SHOULDER,
 ];
 
-/// Every `*.json` below `dir` that is not a raw (`*.raw.json`) file, sorted.
+/// Every `*.json` below `dir` that is not a raw (`*.raw.json`) file.
 fn smoothed_motion_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
     for entry in std::fs::read_dir(dir)? {
         let path = entry?.path();
@@ -43,7 +43,6 @@ fn smoothed_motion_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<
             }
         }
     }
-    out.sort();
     Ok(())
 }
 
@@ -53,6 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .ok_or("usage: fit_performer REFERENCE_MOTION_DIR")?;
     let mut files = Vec::new();
     smoothed_motion_files(Path::new(&dir), &mut files)?;
+    files.sort();
     if files.is_empty() {
         return Err(format!("no motion .json files below {dir}").into());
     }
@@ -60,7 +60,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut xty = [DVec4::ZERO; 8];
     let mut yy = [0.0f64; 8];
     let mut frames = 0usize;
-    let mut samples: Vec<(DVec4, [f64; 8])> = Vec::new();
     for file in &files {
         let clip = read_motion_json(file)?;
         let rows: Vec<(DVec4, [f64; 8])> = clip
@@ -96,16 +95,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         for (w, t) in rows {
             let w = w - mean_w;
-            let mut tc = [0.0; 8];
-            for c in 0..8 {
-                tc[c] = t[c] - mean_t[c];
-            }
+            let tc: [f64; 8] = std::array::from_fn(|c| t[c] - mean_t[c]);
             xtx += DMat4::from_cols(w * w.x, w * w.y, w * w.z, w * w.w);
             for c in 0..8 {
                 xty[c] += w * tc[c];
                 yy[c] += tc[c] * tc[c];
             }
-            samples.push((w, tc));
         }
         frames += clip.frames.len();
     }
@@ -119,18 +114,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("(columns: left wrist x, left wrist y, right wrist x, right wrist y)");
     println!("const TRUNK_FROM_WRISTS: [[[f32; 4]; 2]; 4] = [");
     for (k, &jt) in TRUNK.iter().enumerate() {
-        // Correlation of each fitted coordinate with the reference's own.
-        let mut r = [0.0; 2];
-        for (axis, r) in r.iter_mut().enumerate() {
-            let c = 2 * k + axis;
-            let (mut pp, mut pt) = (0.0, 0.0);
-            for (w, t) in &samples {
-                let p = coefficients[c].dot(*w);
-                pp += p * p;
-                pt += p * t[c];
-            }
-            *r = pt / (pp * yy[c]).sqrt();
-        }
+        // Correlation of each fitted coordinate with the reference's own, from the sums
+        // above: the fit p = b.w has sum(p p) = b.(XtX b) and sum(p t) = b.Xty.
+        let r = [2 * k, 2 * k + 1].map(|c| {
+            let b = coefficients[c];
+            b.dot(xty[c]) / (b.dot(xtx * b) * yy[c]).sqrt()
+        });
         let row = |c: usize| {
             let v = coefficients[c];
             format!("[{:.3}, {:.3}, {:.3}, {:.3}]", v.x, v.y, v.z, v.w)

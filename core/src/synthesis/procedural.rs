@@ -42,8 +42,7 @@
 //!    at a fixed 1/30 s step, so motion is smooth and slightly springy.
 //! 10. **Individuality.** A seed (ChaCha8) varies body proportions, where the player sits,
 //!     the gains of the style and slow postural drift of the head and wrists; the same seed
-//!     and input give
-//!     bit-identical output, and [`ProceduralPerformer::reset`] replays it.
+//!     and input give bit-identical output, and [`ProceduralPerformer::reset`] replays it.
 //!
 //! 11. **The 3-D body.** The 2-D rig of rules 1-10 is lifted to the seated 3-D body
 //!     ([`crate::body::lift`], fixed bone lengths, the authors' camera) and the frame's pose is
@@ -767,20 +766,13 @@ impl ProceduralPerformer {
             } else {
                 -HOVER_PX * style.amplitude
             };
-            let target = if hand.resting {
-                add(
-                    body.rest_wrist_px[h],
-                    scale(self.drift[1 + h], REST_DRIFT_SHARE),
-                )
+            let (place, drift_share) = if hand.resting {
+                (body.rest_wrist_px[h], REST_DRIFT_SHARE)
             } else {
-                add(
-                    add(
-                        wrist_over_key_px(Hand::BOTH[h], hand.pitch),
-                        body.keyboard_shift_px,
-                    ),
-                    self.drift[1 + h],
-                )
+                let keys = wrist_over_key_px(Hand::BOTH[h], hand.pitch);
+                (add(keys, body.keyboard_shift_px), 1.0)
             };
+            let target = add(place, scale(self.drift[1 + h], drift_share));
             hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
             hand.lift
                 .step([0.0, lift_y], LIFT_HZ * freq, LIFT_ZETA * zeta);

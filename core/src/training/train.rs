@@ -5,7 +5,7 @@
 //! joints plus L1 on the 7 limb displacements (paper eq. 2). Missing or low-confidence joints
 //! are masked out of both terms. Beyond the paper, two terms in both stages can ask each chunk
 //! for the target's spread and speed ([`TrainConfig::spread_weight`],
-//! [`TrainConfig::speed_weight`]).
+//! [`TrainConfig::speed_weight`]). Recordings are laid end to end into `batch_size` parallel
 //! streams cut into `chunk_frames`-frame chunks; the LSTM state runs on from chunk to chunk of a
 //! stream (detached) and restarts where a recording starts. Streams are balanced: when a few
 //! long recordings would leave most streams empty, their last chunks move to the short streams.
@@ -802,10 +802,8 @@ mod tests {
         // The target itself pays nothing, with or without the terms.
         assert!(eval(&target, [2.0, 3.0]).abs() < 1e-3);
         // A part chunk (the end of a recording) leaves the term out.
-        let mut part = batch.whole_chunk.clone();
-        part.fill(0.0);
         let batch = StepBatch {
-            whole_chunk: part,
+            whole_chunk: vec![0.0; chunks],
             ..batch
         };
         let pred = Tensor::from_data(TensorData::new(still, [n, POSE_VALUES]), &device);
