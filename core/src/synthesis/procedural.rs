@@ -12,8 +12,10 @@
 //!
 //! 1. **Hands.** Each key belongs to a hand ([`crate::input::hands`]: by part or by pitch with
 //!    hysteresis; live, a streaming [`HandSplitter`] assigns each onset as it arrives).
-//! 2. **Keyboard position.** A hand aims its wrist over the centre of the keys it holds,
-//!    through the pitch-to-pixel map [`wrist_over_key_px`]. When its next onset is known
+//! 2. **Keyboard position.** A hand aims its wrist over the centre of the keys it holds on
+//!    the 3-D keyboard ([`crate::body::keyboard`], a real piano's key places), nearer the
+//!    fall-board on black keys, with a slow drift of its depth; in the image it aims at that
+//!    point's projection ([`wrist_over_key_px`]). When its next onset is known
 //!    (lookahead) it moves toward it ahead of time: a free hand at once, a hand still holding
 //!    keys progressively over the last [`Style::anticipation_s`].
 //! 3. **Lift and strike.** Before a known onset the wrist lifts (more for louder notes);
@@ -22,10 +24,10 @@
 //! 4. **Rest.** A hand with nothing held, nothing struck for [`Style::rest_after_s`] and no
 //!    onset within the lookahead drops to its rest position in the lap; with both hands
 //!    resting the torso sits back and stops swaying.
-//! 5. **Arms.** Elbows come from two-link inverse kinematics from the shoulder to the wrist
-//!    with fixed upper-arm and forearm lengths, taking the bend seen in every frame of the
-//!    reference (the elbow on the +x side of the shoulder-wrist line: elbows out and back
-//!    from this camera). A wrist target out of reach is pulled in along the arm.
+//! 5. **Arms.** On the 2-D rig, elbows come from two-link inverse kinematics from the
+//!    shoulder to the wrist with fixed upper-arm and forearm lengths, taking the bend seen in
+//!    every frame of the reference (the elbow on the +x side of the shoulder-wrist line); the
+//!    3-D body's arms are solved again in 3-D by rule 11.
 //! 6. **Torso.** The head, neck and shoulders follow both wrists' displacement from their
 //!    neutral places through a coupling fitted to real pianists (`TRUNK_FROM_WRISTS`, scaled
 //!    by [`Style::lean`]): reaching up the keyboard brings the head and shoulders forward
@@ -44,21 +46,27 @@
 //!     the gains of the style and slow postural drift of the head and wrists; the same seed
 //!     and input give bit-identical output, and [`ProceduralPerformer::reset`] replays it.
 //!
-//! 11. **The 3-D body.** The 2-D rig of rules 1-10 is lifted to the seated 3-D body
-//!     ([`crate::body::lift`], fixed bone lengths, the authors' camera) and the frame's pose is
-//!     that body's projection: the performer's 2-D skeleton and its 3-D body
+//! 11. **The 3-D body.** The trunk of the 2-D rig of rules 1-10 is lifted to the seated 3-D
+//!     body ([`crate::body::lift`], fixed bone lengths, the authors' camera); each wrist goes
+//!     where the ray of its image target meets the hand's depth over the keyboard, so a hand
+//!     over middle C has its wrist over middle C, and the elbows come from two-bone IK in 3-D
+//!     ([`crate::body::arm`], bent out to the side as at rest). The frame's pose is that
+//!     body's projection: the performer's 2-D skeleton and its 3-D body
 //!     ([`ProceduralPerformer::body`], [`perform_bodies`]) are one motion, equal to rounding.
-//!     Where the rig draws a bone longer than the body's can look, the body keeps its bone
-//!     length and the skeleton follows the body.
+//!     Where a target is beyond the body's reach, the body keeps its bone lengths and the
+//!     skeleton follows the body.
 //!
 //! The sustain pedal moves no joint of the upper body and is ignored.
 
 use std::f32::consts::TAU;
 
+use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::body::arm::{place_arm, LEFT_ARM, RIGHT_ARM};
+use crate::body::keyboard::{keyboard_x_m, BLACK_KEY_MASK};
 use crate::body::lift::{lift_pose, LiftBody, LiftReport, PinholeCamera};
 use crate::body::Pose3;
 use crate::input::frames::{FrameInput, KeySet};
@@ -102,9 +110,9 @@ pub const REFERENCE_MEAN_POSE_PX: [[f32; 2]; JOINT_COUNT] = [
 /// the reference mean for the mean of [`perform`] over the four pieces to come out on it
 /// (tuned by the calibration test; arm joints unused).
 const NEUTRAL_CORRECTION_PX: [[f32; 2]; JOINT_COUNT] = [
-    [1.4, -9.8],
+    [6.4, -2.0],
     [-0.7, -3.4],
-    [-0.3, -2.6],
+    [4.3, -2.6],
     [0.0, 0.0],
     [0.0, 0.0],
     [-1.6, -4.1],
@@ -117,13 +125,6 @@ const NEUTRAL_CORRECTION_PX: [[f32; 2]; JOINT_COUNT] = [
 /// 113/110/117/111 and 81/86/79/75 px). The left arm is nearer the camera, hence longer.
 pub const ARM_LENGTHS_PX: [[f32; 2]; 2] = [[163.2, 124.4], [113.0, 80.3]];
 
-/// Image displacement per semitone along the keyboard: higher keys lie to the image left
-/// and farther up. Regressing each reference wrist's x and y on the highest (right wrist)
-/// and lowest (left wrist) key around the frame gives -2.4..-3.3 px in x and -0.6..-1.6 px
-/// in y per semitone; a regression on such noisy key extremes underestimates the slope, and
-/// the top of that range reproduces the reference wrist spreads.
-pub const KEY_STEP_PX: [f32; 2] = [-3.3, -1.5];
-
 /// Pitch each hand `[left, right]` is over at its neutral wrist position: the mean pitch of
 /// each hand's notes by [`assign_hands`] over the four reference pieces (left
 /// 54.8/57.9/59.9/59.3, right 71.7/75.6/73.3/66.0).
@@ -133,6 +134,28 @@ const NEUTRAL_PITCH: [f32; 2] = [58.0, 71.7];
 /// correction, tuned so that [`perform`] on the four reference pieces reproduces
 /// [`REFERENCE_MEAN_POSE_PX`] on average despite the lopsided lift, strike and rest.
 const NEUTRAL_WRIST_PX: [[f32; 2]; 2] = [[305.4, 386.0], [241.8, 354.3]];
+
+/// Height and depth `[y, z]` of each wrist `[left, right]` while its hand plays white keys,
+/// metres in the body's world frame: solved so that the wrist over [`NEUTRAL_PITCH`]'s key
+/// projects through the authors' camera onto [`NEUTRAL_WRIST_PX`] (a test checks it). Some
+/// 9-12 cm in front of the keys' front edge and 4-7 cm above their tops, as a pianist's
+/// wrists are; through that camera the real keyboard's 13.7 mm per semitone then moves a
+/// wrist 3-4 px along the image and 1.5-2.5 px up per semitone near the middle of the
+/// keyboard, the slope of the reference's wrists on the keys they play (-2.4..-3.3 px in x,
+/// -0.6..-1.6 px in y by a regression that underestimates it).
+const WRIST_OVER_KEYS_M: [[f64; 2]; 2] = [[0.760_43, 0.123_08], [0.786_27, 0.091_92]];
+/// How much nearer the fall-board a hand plays black keys than white ones, metres: the
+/// black keys are shorter and stand back, so the hand moves in for them.
+const BLACK_KEY_IN_M: f32 = 0.025;
+/// Depth `z` of the wrists before the first frame, metres (in the lap, nearer the body);
+/// afterwards a resting hand goes to the depth the lift of the 2-D rig gives its wrist.
+const REST_DEPTH_M: f32 = 0.20;
+/// Slow drift of each wrist's depth (toward and away from the fall-board): standard
+/// deviation m and time constant s, like [`DRIFT`]'s for the image.
+const DEPTH_DRIFT: (f32, f32) = (0.012, 0.8);
+/// Spring of a wrist's depth, Hz and damping ratio: slower than its move along the keys.
+const DEPTH_HZ: f32 = 2.0;
+const DEPTH_ZETA: f32 = 1.0;
 
 /// Rest position of each wrist `[left, right]` relative to its neutral position: hands
 /// dropped toward the lap, nearer the body. The reference has no rest (its model output in
@@ -250,11 +273,10 @@ const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (5.0, 0.45)];
 /// Share of its drift a wrist keeps at rest in the lap.
 const REST_DRIFT_SHARE: f32 = 0.5;
 
-/// Seeded variation: body proportions (share), where the player sits (px), where the
-/// keyboard is relative to the player (px), style gains (share), spring frequencies (share).
+/// Seeded variation: body proportions (share), where the player sits relative to the
+/// keyboard (px), style gains (share), spring frequencies (share).
 const VARY_SCALE: f32 = 0.03;
 const VARY_SEAT_PX: [f32; 2] = [4.0, 3.0];
-const VARY_KEYBOARD_PX: [f32; 2] = [5.0, 3.0];
 const VARY_GAIN: f32 = 0.12;
 const VARY_FREQ: f32 = 0.08;
 
@@ -268,27 +290,34 @@ const ARM_JOINTS: [[usize; 3]; 2] = [
     ],
 ];
 
-/// The keyboard line under a (fractional) pitch, px: midway between where the two wrists
-/// would be over that pitch (the far, right hand appears higher and farther left than the
-/// near hand on the same key).
-pub fn keyboard_point_px(pitch: f32) -> [f32; 2] {
-    scale(
-        add(
-            wrist_over_key_px(Hand::Left, pitch),
-            wrist_over_key_px(Hand::Right, pitch),
-        ),
-        0.5,
+/// Where a hand's wrist is in 3-D when the hand is centred over a (fractional) pitch of the
+/// 3-D keyboard ([`crate::body::keyboard`]), metres: over the key, at the hand's
+/// [`WRIST_OVER_KEYS_M`] height, and at depth `depth_z_m` (the hand's white-key depth, less
+/// [`BLACK_KEY_IN_M`] on black keys).
+pub fn wrist_over_key_m(hand: Hand, pitch: f32, depth_z_m: f32) -> DVec3 {
+    DVec3::new(
+        keyboard_x_m(pitch),
+        WRIST_OVER_KEYS_M[hand.index()][0],
+        f64::from(depth_z_m),
     )
 }
 
-/// Where a hand's wrist is when the hand is centred over a pitch, px (before the seeded
-/// variation of a performer): [`KEY_STEP_PX`] per semitone from its neutral position.
+/// Where a hand's wrist appears on the authors' image plane when the hand plays white keys
+/// centred over a pitch, px: the projection of [`wrist_over_key_m`].
 pub fn wrist_over_key_px(hand: Hand, pitch: f32) -> [f32; 2] {
-    let h = hand.index();
-    add(
-        NEUTRAL_WRIST_PX[h],
-        scale(KEY_STEP_PX, pitch - NEUTRAL_PITCH[h]),
+    let depth = WRIST_OVER_KEYS_M[hand.index()][1] as f32;
+    project_px(
+        &PinholeCamera::authors(),
+        wrist_over_key_m(hand, pitch, depth),
+        NEUTRAL_WRIST_PX[hand.index()],
     )
+}
+
+/// `p`'s pixel through `camera`, `fallback` behind it.
+fn project_px(camera: &PinholeCamera, p: DVec3, fallback: [f32; 2]) -> [f32; 2] {
+    camera
+        .project(p)
+        .map_or(fallback, |[x, y]| [x as f32, y as f32])
 }
 
 /// How a performer moves: the parameters that make distinct players.
@@ -433,8 +462,6 @@ struct Body {
     neutral_px: [[f32; 2]; JOINT_COUNT],
     /// Arm lengths `[upper, fore]` per hand.
     arm_px: [[f32; 2]; 2],
-    /// Shift of every keyboard position, px.
-    keyboard_shift_px: [f32; 2],
     /// Neutral wrist position per hand (over its reference pitch), px.
     neutral_wrist_px: [[f32; 2]; 2],
     /// Rest wrist position per hand, px.
@@ -450,7 +477,6 @@ impl Body {
         let mut u = || rng.random_range(-1.0f32..=1.0);
         let body_scale = 1.0 + VARY_SCALE * u();
         let seat = [VARY_SEAT_PX[0] * u(), VARY_SEAT_PX[1] * u()];
-        let keyboard_shift_px = [VARY_KEYBOARD_PX[0] * u(), VARY_KEYBOARD_PX[1] * u()];
         let gain = [
             1.0 + VARY_GAIN * u(),
             1.0 + VARY_GAIN * u(),
@@ -470,18 +496,17 @@ impl Body {
                 *l *= body_scale;
             }
         }
-        let mut neutral_wrist_px = [[0.0; 2]; 2];
+        // The keyboard stays where it is; the lap moves with the seat.
+        let neutral_wrist_px = NEUTRAL_WRIST_PX;
         let mut rest_wrist_px = [[0.0; 2]; 2];
         for h in 0..2 {
             for c in 0..2 {
-                neutral_wrist_px[h][c] = NEUTRAL_WRIST_PX[h][c] + keyboard_shift_px[c] + seat[c];
                 rest_wrist_px[h][c] = NEUTRAL_WRIST_PX[h][c] + REST_OFFSET_PX[h][c] + seat[c];
             }
         }
         Body {
             neutral_px,
             arm_px,
-            keyboard_shift_px: add(keyboard_shift_px, seat),
             neutral_wrist_px,
             rest_wrist_px,
             gain,
@@ -503,6 +528,10 @@ struct HandState {
     wrist: Spring,
     /// Lift and strike offset of the wrist (image y; negative = up).
     lift: Spring,
+    /// The wrist's depth `z` in the 3-D body (in `pos[0]`), metres.
+    depth: Spring,
+    /// Share of the held keys that are black (kept while the hand holds none).
+    black_share: f32,
     /// The wrist's displacement from its neutral place as the slower trunk follows it.
     trunk_follow: Spring,
     /// Frames left holding the strike.
@@ -581,6 +610,14 @@ pub struct ProceduralPerformer {
     intensity: f32,
     /// Postural drift: head, left wrist, right wrist.
     drift: [[f32; 2]; 3],
+    /// Drift of each wrist's depth, metres.
+    depth_drift: [f32; 2],
+    /// Each wrist's target in the image before the 2-D rig's reach, px: where rule 11 puts
+    /// the 3-D wrist's ray.
+    wrist_target_px: [[f32; 2]; 2],
+    /// Each wrist's depth in the lift of the 2-D rig's pose, metres: where a resting hand's
+    /// depth goes.
+    lifted_wrist_z_m: [f32; 2],
     /// The camera and body the 2-D rig is lifted with (rule 11).
     lift: (PinholeCamera, LiftBody),
     /// The 3-D body of the last frame, metres.
@@ -599,6 +636,8 @@ impl ProceduralPerformer {
             resting: true,
             wrist: Spring::at(body.rest_wrist_px[h]),
             lift: Spring::at([0.0; 2]),
+            depth: Spring::at([REST_DEPTH_M, 0.0]),
+            black_share: 0.0,
             trunk_follow: Spring::at(sub(body.rest_wrist_px[h], body.neutral_wrist_px[h])),
             press_frames: 0,
             press_depth_px: 0.0,
@@ -624,6 +663,9 @@ impl ProceduralPerformer {
             velocity_mean: 64.0,
             intensity: 0.0,
             drift: [[0.0; 2]; 3],
+            depth_drift: [0.0; 2],
+            wrist_target_px: body.rest_wrist_px,
+            lifted_wrist_z_m: [REST_DEPTH_M; 2],
             lift: (PinholeCamera::authors(), LiftBody::rest()),
             body_m: LiftBody::rest().rest,
         }
@@ -705,8 +747,19 @@ impl ProceduralPerformer {
     ) -> Pose {
         let rig_px = self.advance_rig(now, next, metric);
         let (camera, body) = &self.lift;
-        self.body_m = lift_pose(camera, body, &rig_px, &mut LiftReport::default());
-        camera.project_pose(&self.body_m).unwrap_or(rig_px)
+        let mut body_m = lift_pose(camera, body, &rig_px, &mut LiftReport::default());
+        for (h, arm) in [LEFT_ARM, RIGHT_ARM].into_iter().enumerate() {
+            self.lifted_wrist_z_m[h] = body_m.joints_m[arm.wrist][2];
+            let target_px = on_canvas(self.wrist_target_px[h]).map(f64::from);
+            let depth_m = f64::from(self.hands[h].depth.pos[0]);
+            place_arm(camera, body, arm, target_px, depth_m, &mut body_m);
+        }
+        self.body_m = body_m;
+        let mut pose = camera.project_pose(&self.body_m).unwrap_or(rig_px);
+        for xy in pose.joints.iter_mut() {
+            *xy = on_canvas(*xy);
+        }
+        pose
     }
 
     /// The motion rules 1-10 of the module doc, for one frame, on the 2-D rig.
@@ -733,6 +786,8 @@ impl ProceduralPerformer {
             };
             if let Some((lo, hi)) = key_range(now.keys) {
                 hand.pitch = 0.5 * (lo as f32 + hi as f32);
+                let black = (now.keys.0 & BLACK_KEY_MASK).count_ones();
+                hand.black_share = black as f32 / now.keys.0.count_ones() as f32;
             }
             let next_in_s = next[h].map(|n| n.frames_ahead as f32 * FRAME_DT_S);
             if let (Some(n), Some(t)) = (next[h], next_in_s) {
@@ -766,11 +821,21 @@ impl ProceduralPerformer {
             } else {
                 -HOVER_PX * style.amplitude
             };
+            // The wrist's depth over the 3-D keyboard, and its place in the image: over the
+            // key at that depth (rule 11 puts the 3-D wrist where its ray meets the depth).
+            let depth_target = if hand.resting {
+                self.lifted_wrist_z_m[h]
+            } else {
+                WRIST_OVER_KEYS_M[h][1] as f32 - BLACK_KEY_IN_M * hand.black_share
+                    + self.depth_drift[h]
+            };
+            hand.depth
+                .step([depth_target, 0.0], DEPTH_HZ * freq, DEPTH_ZETA * zeta);
             let (place, drift_share) = if hand.resting {
                 (body.rest_wrist_px[h], REST_DRIFT_SHARE)
             } else {
-                let keys = wrist_over_key_px(Hand::BOTH[h], hand.pitch);
-                (add(keys, body.keyboard_shift_px), 1.0)
+                let over = wrist_over_key_m(Hand::BOTH[h], hand.pitch, hand.depth.pos[0]);
+                (project_px(&self.lift.0, over, NEUTRAL_WRIST_PX[h]), 1.0)
             };
             let target = add(place, scale(self.drift[1 + h], drift_share));
             hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
@@ -882,6 +947,12 @@ impl ProceduralPerformer {
                 *v += -*v * decay + kick * self.rng.random_range(-1.0f32..=1.0);
             }
         }
+        let (sigma_m, tau_s) = DEPTH_DRIFT;
+        let decay = FRAME_DT_S / tau_s;
+        let kick = sigma_m * (2.0 * decay).sqrt() * 3f32.sqrt();
+        for v in self.depth_drift.iter_mut() {
+            *v += -*v * decay + kick * self.rng.random_range(-1.0f32..=1.0);
+        }
 
         // Compose the pose.
         let body_shift = add(self.torso.pos, self.sway.pos);
@@ -913,13 +984,13 @@ impl ProceduralPerformer {
             let [s, e, w] = ARM_JOINTS[h];
             joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];
             let wrist_target = add(hand.wrist.pos, hand.lift.pos);
+            self.wrist_target_px[h] = wrist_target;
             let (elbow, wrist) = two_link_ik(joints[s], wrist_target, body.arm_px[h]);
             joints[e] = elbow;
             joints[w] = wrist;
         }
         for xy in joints.iter_mut() {
-            xy[0] = finite_or(xy[0], CANVAS_WIDTH_PX / 2.0).clamp(0.0, CANVAS_WIDTH_PX - 1.0);
-            xy[1] = finite_or(xy[1], CANVAS_HEIGHT_PX / 2.0).clamp(0.0, CANVAS_HEIGHT_PX - 1.0);
+            *xy = on_canvas(*xy);
         }
         Pose { joints }
     }
@@ -1014,6 +1085,14 @@ fn sub(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
 
 fn scale(a: [f32; 2], k: f32) -> [f32; 2] {
     [a[0] * k, a[1] * k]
+}
+
+/// `xy` on the authors' canvas: clamped to it, its centre for a non-finite coordinate.
+fn on_canvas([x, y]: [f32; 2]) -> [f32; 2] {
+    [
+        finite_or(x, CANVAS_WIDTH_PX / 2.0).clamp(0.0, CANVAS_WIDTH_PX - 1.0),
+        finite_or(y, CANVAS_HEIGHT_PX / 2.0).clamp(0.0, CANVAS_HEIGHT_PX - 1.0),
+    ]
 }
 
 fn finite_or(v: f32, fallback: f32) -> f32 {
@@ -1130,30 +1209,114 @@ mod tests {
     }
 
     #[test]
-    fn arm_lengths_stay_fixed() {
+    fn arm_bones_stay_fixed_in_3d_and_look_like_arms_in_2d() {
         let (notes, beats, frames) = little_piece(10.0);
+        let lift_body = LiftBody::rest();
+        let v = |p: [f32; 3]| DVec3::from_array(p.map(f64::from));
         for (style, seed) in [
             (Style::default(), 1),
             (Style::expressive(), 2),
             (Style::calm(), 3),
         ] {
             let performer = ProceduralPerformer::new(style, seed);
+            for (f, (_, body)) in perform_bodies(&notes, &beats, frames, &style, seed)
+                .iter()
+                .enumerate()
+            {
+                for arm in [LEFT_ARM, RIGHT_ARM] {
+                    for j in [arm.elbow, arm.wrist, arm.hand] {
+                        let parent = crate::body::PARENT3[j].expect("a parent");
+                        let length = v(body.joints_m[j]).distance(v(body.joints_m[parent]));
+                        let rest = lift_body.bone_length_m(j);
+                        assert!(
+                            (length - rest).abs() < 1e-4,
+                            "frame {f} joint {j}: {length}"
+                        );
+                    }
+                }
+            }
+            // Seen through the camera, each arm is about as long as the 2-D rig's (the
+            // reference's mean arm) on average.
             let poses = perform(&notes, &beats, frames, &style, seed);
             for hand in Hand::BOTH {
                 let [upper, fore] = performer.arm_lengths_px(hand);
                 let [s, e, w] = ARM_JOINTS[hand.index()];
-                for (f, p) in poses.iter().enumerate() {
-                    let (u, l) = (
-                        dist(p.joints[s], p.joints[e]),
-                        dist(p.joints[e], p.joints[w]),
-                    );
-                    assert!(
-                        (u - upper).abs() < 0.05 && (l - fore).abs() < 0.05,
-                        "{hand:?} frame {f}: {u} {l}"
-                    );
-                }
+                let n = poses.len() as f32;
+                let u: f32 = poses
+                    .iter()
+                    .map(|p| dist(p.joints[s], p.joints[e]))
+                    .sum::<f32>()
+                    / n;
+                let l: f32 = poses
+                    .iter()
+                    .map(|p| dist(p.joints[e], p.joints[w]))
+                    .sum::<f32>()
+                    / n;
+                assert!(
+                    (0.75..1.3).contains(&(u / upper)) && (0.75..1.3).contains(&(l / fore)),
+                    "{hand:?}: mean upper arm {u} px (rig {upper}), forearm {l} px (rig {fore})"
+                );
             }
         }
+    }
+
+    #[test]
+    fn a_wrist_over_a_key_is_over_that_key_of_the_3d_keyboard() {
+        use crate::body::joint3;
+        use crate::body::keyboard::{key_centre_x_m, KEY_TOP_Y_M};
+        // Left hand holds C3 throughout; the right hand C4, then C#4, then C6, 6 s each.
+        let mut notes = vec![note(0.0, 18.0, 48, 70)];
+        for (k, pitch) in [60u8, 61, 84].into_iter().enumerate() {
+            notes.push(note(6.0 * k as f64, 6.0 * k as f64 + 5.95, pitch, 70));
+        }
+        let frames = (18.0 * FPS) as usize;
+        let bodies = perform_bodies(&notes, &[], frames, &Style::default(), 7);
+        // Means over each hold from 1 s in (the drift averages out).
+        let mean = |k: usize, joint: usize| {
+            let span = (6 * k + 1) * 30..(6 * k + 6) * 30;
+            let n = span.len() as f64;
+            let mut m = [0.0f64; 3];
+            for (_, body) in &bodies[span] {
+                for (mc, c) in m.iter_mut().zip(body.joints_m[joint]) {
+                    *mc += f64::from(c) / n;
+                }
+            }
+            m
+        };
+        for (k, pitch) in [60u8, 61, 84].into_iter().enumerate() {
+            let wrist = mean(k, joint3::RIGHT_WRIST);
+            let off_m = wrist[0] - key_centre_x_m(pitch);
+            assert!(
+                off_m.abs() < 0.012,
+                "right wrist over {pitch}: {off_m} m off"
+            );
+            let hand = mean(k, joint3::RIGHT_HAND);
+            assert!(
+                hand[1] > KEY_TOP_Y_M && hand[2] < wrist[2],
+                "{hand:?} {wrist:?}"
+            );
+            let left = mean(k, joint3::LEFT_WRIST);
+            let off_m = left[0] - key_centre_x_m(48);
+            assert!(off_m.abs() < 0.012, "left wrist over C3: {off_m} m off");
+        }
+        // The hand moves in toward the fall-board for a black key.
+        let (white, black) = (mean(0, joint3::RIGHT_WRIST), mean(1, joint3::RIGHT_WRIST));
+        assert!(black[2] < white[2] - 0.01, "{} vs {}", black[2], white[2]);
+    }
+
+    #[test]
+    fn the_keyboard_wrist_places_project_onto_the_calibrated_wrists() {
+        for hand in Hand::BOTH {
+            let h = hand.index();
+            let at = wrist_over_key_px(hand, NEUTRAL_PITCH[h]);
+            assert!(dist(at, NEUTRAL_WRIST_PX[h]) < 0.1, "{hand:?}: {at:?}");
+        }
+        // Higher keys to the image left and up, a few px per semitone.
+        let step = sub(
+            wrist_over_key_px(Hand::Right, 73.0),
+            wrist_over_key_px(Hand::Right, 72.0),
+        );
+        assert!((-5.0..-2.0).contains(&step[0]) && (-3.0..-0.5).contains(&step[1]));
     }
 
     #[test]
