@@ -81,6 +81,15 @@ pub fn keyboard_x_m(pitch: f32) -> f64 {
     key_centre_x_m(below) * (1.0 - t) + key_centre_x_m(below + 1) * t
 }
 
+/// `x` of the 88-key keyboard's ends, metres: A0's bass edge and C8's treble edge.
+pub fn keyboard_x_range_m() -> [f64; 2] {
+    let half = 0.5 * WHITE_KEY_WIDTH_M;
+    [
+        key_centre_x_m(LOWEST_PITCH) - half,
+        key_centre_x_m(HIGHEST_PITCH) + half,
+    ]
+}
+
 /// Bit mask of the black keys among the 128 MIDI pitches, in the layout of
 /// [`crate::input::frames::KeySet`].
 pub const BLACK_KEY_MASK: u128 = {
@@ -115,8 +124,8 @@ mod tests {
             .filter(|&p| !is_black(p))
             .count();
         assert_eq!(whites, 52);
-        let span = key_centre_x_m(HIGHEST_PITCH) - key_centre_x_m(LOWEST_PITCH);
-        assert!((span + WHITE_KEY_WIDTH_M - 1.222).abs() < 1e-3, "{span}");
+        let [bass, treble] = keyboard_x_range_m();
+        assert!((treble - bass - 1.222).abs() < 1e-3, "{bass} {treble}");
         // Every key is right of the one below it.
         for p in 0..127u8 {
             assert!(key_centre_x_m(p + 1) > key_centre_x_m(p), "{p}");

@@ -6,17 +6,10 @@
 use glam::DVec3;
 
 use super::Performer;
+use crate::body::keyboard::{keyboard_x_range_m, KEY_TOP_Y_M, WHITE_KEY_LENGTH_M};
 use crate::body::lift::PinholeCamera;
 use crate::io::motion::{MotionClip, MotionFrame};
 use crate::skeleton::{CoordFrame, ImagePlane};
-
-/// Height of the white keys' top above the floor, m (where the body's frame puts them).
-pub const KEY_TOP_Y_M: f64 = 0.72;
-/// `x` of the keyboard's ends, m: A0's and C8's outer edges, 23.5 mm white keys from middle C's
-/// centre at `x = 0` (23 white keys below it, 28 above).
-pub const KEYBOARD_X_RANGE_M: [f64; 2] = [-23.5 * 0.0235, 28.5 * 0.0235];
-/// `z` of the keys' front edge and of the fall-board, m.
-pub const KEYBOARD_Z_RANGE_M: [f64; 2] = [0.0, -0.15];
 
 /// The second camera: at the player's right front, above the keys, looking at the chest.
 pub fn right_front_camera() -> PinholeCamera {
@@ -66,8 +59,8 @@ pub fn body_views(label: &str, clip: &MotionClip) -> Option<[Performer; 2]> {
 /// The keyboard top's four corners through `camera` (front bass, front treble, back treble,
 /// back bass).
 fn keyboard_outline(camera: &PinholeCamera) -> Option<[[f32; 2]; 4]> {
-    let [x0, x1] = KEYBOARD_X_RANGE_M;
-    let [front, back] = KEYBOARD_Z_RANGE_M;
+    let [x0, x1] = keyboard_x_range_m();
+    let [front, back] = [0.0, -WHITE_KEY_LENGTH_M];
     let corner = |x: f64, z: f64| {
         camera
             .project(DVec3::new(x, KEY_TOP_Y_M, z))
