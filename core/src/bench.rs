@@ -302,6 +302,7 @@ fn train_frames_per_s(piece: &[FrameInput], steps: usize) -> f64 {
                     .collect(),
                 poses,
                 valid: vec![[true; JOINT_COUNT]; frames],
+                bodies: Vec::new(),
             }
         })
         .collect();

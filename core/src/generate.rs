@@ -1,9 +1,15 @@
-//! Offline generation: a whole piece's frames in, one pose per frame out.
+//! Offline generation: a whole piece's frames in, one pose per frame out; and, for the 3-D
+//! exports, one body per frame ([`generate_bodies`]).
 
+use crate::body::fit::{fit_body_values, project_body};
+use crate::body::lift::lift_sequence;
+use crate::body::Pose3;
 use crate::input::frames::FrameInput;
-use crate::network::fast::generate_raw_threads;
+use crate::network::fast::generate_values_threads;
 use crate::network::file::PianistModel;
-use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
+use crate::network::model::{
+    default_device, metric_tensor, roll_tensor, to_vec, NetState, OutputSpace,
+};
 use crate::network::{offline_evaluator, OfflineEvaluator};
 use crate::skeleton::{Pose, POSE_VALUES};
 use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
@@ -49,7 +55,8 @@ impl Default for GenerateOptions {
 }
 
 /// The network's raw output for frames `range` of a piece, the LSTM starting from zero at
-/// `range.start`; normalized coordinates.
+/// `range.start`; normalized coordinates (for a 3-D head: its fitted body's projection,
+/// [`OutputSpace::normalized_pose`]).
 ///
 /// The evaluator is [`offline_evaluator`]'s choice (see [`crate::network`] for the rules):
 /// the fast path and burn ([`run_model_burn`]) give the same numbers to 1e-5 on the models
@@ -60,17 +67,43 @@ pub fn run_model(
     range: std::ops::Range<usize>,
     options: &GenerateOptions,
 ) -> Vec<Pose> {
+    poses_of_values(model, &run_model_values(model, frames, range, options))
+}
+
+/// The network's output values for frames `range` ([`run_model`] before the output space is
+/// read): `model.header.config.output.values()` per frame, in frame order.
+pub fn run_model_values(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    range: std::ops::Range<usize>,
+    options: &GenerateOptions,
+) -> Vec<f32> {
     let threads = match options.threads {
         0 => std::thread::available_parallelism().map_or(1, usize::from),
         n => n,
     };
     match offline_evaluator(model, options.compat_2019) {
-        OfflineEvaluator::ChainerOrder(net) => net.generate_raw(frames, range, threads),
+        // Chainer's order runs 2-D heads only (it refuses the others).
+        OfflineEvaluator::ChainerOrder(net) => net
+            .generate_raw(frames, range, threads)
+            .iter()
+            .flat_map(Pose::to_interleaved)
+            .collect(),
         OfflineEvaluator::Fast(net) => {
-            generate_raw_threads(&net, frames, range, options.metric, threads)
+            generate_values_threads(&net, frames, range, options.metric, threads)
         }
-        OfflineEvaluator::Burn => run_model_burn(model, frames, range, options),
+        OfflineEvaluator::Burn => run_model_burn_values(model, frames, range, options),
     }
+}
+
+/// Normalized poses of output values, one per frame.
+fn poses_of_values(model: &PianistModel, values: &[f32]) -> Vec<Pose> {
+    let output = model.header.config.output;
+    let plane = model.image_plane();
+    values
+        .chunks_exact(output.values())
+        .map(|v| output.normalized_pose(v, &plane))
+        .collect()
 }
 
 /// [`run_model`] on burn for every model: each window on its own when BatchNorm uses
@@ -81,10 +114,20 @@ pub fn run_model_burn(
     range: std::ops::Range<usize>,
     options: &GenerateOptions,
 ) -> Vec<Pose> {
+    poses_of_values(model, &run_model_burn_values(model, frames, range, options))
+}
+
+/// [`run_model_values`] on burn for every model (see [`run_model_burn`]).
+pub fn run_model_burn_values(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    range: std::ops::Range<usize>,
+    options: &GenerateOptions,
+) -> Vec<f32> {
     let device = default_device();
     let channels = model.header.config.roll_channels;
     let chunk = options.chunk_frames.max(1);
-    let mut out = Vec::with_capacity(range.len());
+    let mut out = Vec::with_capacity(range.len() * model.header.config.output.values());
     let mut state: Option<NetState> = None;
     let mut start = range.start;
     while start < range.end {
@@ -132,20 +175,28 @@ pub fn run_model_burn(
             model.net.forward_strips(roll, metric, n, state)
         };
         state = Some(s);
-        let values = to_vec(y);
-        out.extend(values.chunks_exact(POSE_VALUES).map(Pose::from_interleaved));
+        out.extend(to_vec(y));
         start += n;
     }
     out
 }
 
-/// Normalized poses for every frame of a piece.
+/// Normalized poses for every frame of a piece. A 3-D model's poses are its bodies'
+/// ([`generate_bodies`]) projections through the authors' camera, normalized by the model's
+/// image plane (`compat_2019` is for the authors' 2-D network and does not apply to them).
 pub fn generate(
     model: &PianistModel,
     frames: &[FrameInput],
     options: &GenerateOptions,
 ) -> Vec<Pose> {
     let n = frames.len();
+    if model.header.config.output == OutputSpace::Body3d {
+        let plane = model.image_plane();
+        return generate_bodies(model, frames, options)
+            .iter()
+            .map(|body| plane.to_normalized(&project_body(body)))
+            .collect();
+    }
     if !options.compat_2019 {
         let raw = run_model(model, frames, 0..n, options);
         return if options.smooth {
@@ -167,6 +218,60 @@ pub fn generate(
     };
     poses[inner].copy_from_slice(&raw);
     poses
+}
+
+/// The seated 3-D body for every frame of a piece, in metres. A 3-D model's own output: its
+/// joints smoothed (with `options.smooth`, the same centered average as the 2-D output) then
+/// fitted to the body with constant bones ([`crate::body::fit`]); `compat_2019` does not
+/// apply. A 2-D model's poses ([`generate`]) in pixels of its image plane, lifted
+/// ([`lift_sequence`]).
+pub fn generate_bodies(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    options: &GenerateOptions,
+) -> Vec<Pose3> {
+    let output = model.header.config.output;
+    if output == OutputSpace::Image2d {
+        let plane = model.image_plane();
+        let pixels: Vec<Pose> = generate(model, frames, options)
+            .iter()
+            .map(|p| plane.to_pixels(p))
+            .collect();
+        return lift_sequence(&pixels).0;
+    }
+    let options = GenerateOptions {
+        compat_2019: false,
+        ..*options
+    };
+    let raw = run_model_values(model, frames, 0..frames.len(), &options);
+    let width = output.values();
+    let values = if options.smooth {
+        smooth_rows(&raw, width, DEFAULT_HALF_WIDTH)
+    } else {
+        raw
+    };
+    values.chunks_exact(width).map(fit_body_values).collect()
+}
+
+/// [`smooth_offline`] on rows of `width` values: each value the mean of its own and up to
+/// `half_width` rows either side (over the rows that exist at the ends).
+fn smooth_rows(values: &[f32], width: usize, half_width: usize) -> Vec<f32> {
+    let rows = values.len() / width.max(1);
+    let mut out = vec![0.0; rows * width];
+    for (i, row) in out.chunks_exact_mut(width).enumerate() {
+        let lo = i.saturating_sub(half_width);
+        let hi = (i + half_width + 1).min(rows);
+        for k in lo..hi {
+            for (o, v) in row.iter_mut().zip(&values[k * width..(k + 1) * width]) {
+                *o += v;
+            }
+        }
+        let count = (hi - lo) as f32;
+        for o in row.iter_mut() {
+            *o /= count;
+        }
+    }
+    out
 }
 
 /// numpy's `convolve(x, ones(w) / w, 'same')`: a moving average with zeros beyond the ends.
@@ -257,6 +362,48 @@ mod tests {
         let a = run_model(&model, &frames, 0..40, &options);
         let b = run_model_burn(&model, &frames, 0..40, &options);
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_3d_head_gives_24_values_per_frame_on_both_paths_and_they_agree() {
+        let model = crate::test_support::random_model(ModelConfig {
+            output: OutputSpace::Body3d,
+            ..ModelConfig::default()
+        });
+        assert!(matches!(
+            offline_evaluator(&model, false),
+            OfflineEvaluator::Fast(_)
+        ));
+        let frames = crate::test_support::random_piece(90, 3);
+        let options = GenerateOptions {
+            chunk_frames: 32,
+            ..Default::default()
+        };
+        let fast = run_model_values(&model, &frames, 0..90, &options);
+        let burn = run_model_burn_values(&model, &frames, 0..90, &options);
+        assert_eq!(fast.len(), 90 * 24);
+        assert_eq!(burn.len(), 90 * 24);
+        let diff = crate::test_support::max_abs_diff(&fast, &burn);
+        assert!(diff < 1e-5, "fast vs burn: {diff}");
+        // Bodies with constant bones, and 2-D poses that are their projections.
+        let bodies = generate_bodies(&model, &frames, &options);
+        let poses = generate(&model, &frames, &options);
+        assert_eq!((bodies.len(), poses.len()), (90, 90));
+        let plane = model.image_plane();
+        for (body, pose) in bodies.iter().zip(&poses) {
+            let projected = plane.to_normalized(&project_body(body));
+            assert!(projected.max_abs_diff(pose) < 1e-5);
+        }
+        // Compat-2019 is for 2-D heads: it changes nothing here.
+        let compat = generate(
+            &model,
+            &frames,
+            &GenerateOptions {
+                compat_2019: true,
+                ..options
+            },
+        );
+        assert_eq!(compat, poses);
     }
 
     #[test]

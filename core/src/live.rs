@@ -20,7 +20,9 @@ use crate::input::time::FPS;
 use crate::input::window::{FrameRing, MetricMode, FUTURE_FRAMES, METRIC_LEN, ROLL_LEN};
 use crate::network::fast::FastStream;
 use crate::network::file::PianistModel;
-use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, NetState};
+use crate::network::model::{
+    default_device, metric_tensor, roll_tensor, to_vec, NetState, OutputSpace,
+};
 use crate::network::{live_evaluator, LiveEvaluator};
 use crate::skeleton::{ImagePlane, Pose};
 use crate::smooth::{OnlineSmoother, DEFAULT_HALF_WIDTH};
@@ -93,7 +95,8 @@ impl ModelStepper {
             self.state.take(),
         );
         self.state = Some(state);
-        Pose::from_interleaved(&to_vec(out))
+        let output = self.model.header.config.output;
+        output.normalized_pose(&to_vec(out), &self.model.image_plane())
     }
 
     /// The window whose newest column is the newest frame.
@@ -127,6 +130,9 @@ enum Core {
 /// Frame-by-frame generation with a window ring, recurrent state and smoother.
 pub struct LiveEngine {
     core: Core,
+    /// What the model's head outputs: a 3-D head's body is fitted and projected per frame
+    /// (then smoothed in 2-D, as a 2-D head's output).
+    output: OutputSpace,
     image_plane: ImagePlane,
     smoother: Option<OnlineSmoother>,
     metric_mode: MetricMode,
@@ -142,8 +148,10 @@ impl LiveEngine {
     /// An engine for a generator; `smoothing` applies the 5-frame moving average to model output.
     pub fn new(generator: Generator, smoothing: bool) -> Self {
         let mut hands = None;
+        let mut output = OutputSpace::Image2d;
         let (core, image_plane) = match generator {
             Generator::Model(model) => {
+                output = model.header.config.output;
                 let plane = model.image_plane();
                 let hint = model.header.config.roll_channels > 1;
                 hands = hint.then(HandSplitter::new);
@@ -164,6 +172,7 @@ impl LiveEngine {
             .then(|| OnlineSmoother::new(DEFAULT_HALF_WIDTH));
         LiveEngine {
             core,
+            output,
             image_plane,
             smoother,
             metric_mode: MetricMode::On,
@@ -231,7 +240,9 @@ impl LiveEngine {
                 if stream.filled() <= FUTURE_FRAMES {
                     return None;
                 }
-                let raw = Pose::from_interleaved(&stream.step(self.metric_mode));
+                let raw = self
+                    .output
+                    .normalized_pose(stream.step(self.metric_mode), &self.image_plane);
                 self.finish(raw, behind)
             }
             Core::Procedural(p) => {
@@ -298,9 +309,10 @@ impl LiveEngine {
     /// The network's raw pose for the window `ahead` frames after the newest played one.
     fn step_ahead(&mut self, future: &[FrameInput], ahead: usize) -> Pose {
         match &mut self.core {
-            Core::Fast(stream) => {
-                Pose::from_interleaved(&stream.step_ahead(future, ahead, self.metric_mode))
-            }
+            Core::Fast(stream) => self.output.normalized_pose(
+                stream.step_ahead(future, ahead, self.metric_mode),
+                &self.image_plane,
+            ),
             Core::Model(stepper) => stepper.step_ahead(future, ahead, self.metric_mode),
             Core::Procedural(_) => unreachable!("the procedural performer has no window"),
         }
@@ -363,6 +375,28 @@ mod tests {
         // After a reset the engine starts over, as at the start of a piece.
         engine.reset();
         assert!(engine.push_live(&frames[0]).is_none());
+    }
+
+    #[test]
+    fn a_3d_model_runs_live_as_offline() {
+        let model = Arc::new(crate::test_support::random_model(ModelConfig {
+            output: OutputSpace::Body3d,
+            ..ModelConfig::default()
+        }));
+        let frames = piece(70);
+        let options = GenerateOptions {
+            smooth: false,
+            ..Default::default()
+        };
+        let offline = generate(&model, &frames, &options);
+        let mut engine = LiveEngine::new(Generator::Model(model), false);
+        let live: Vec<Pose> = frames
+            .iter()
+            .filter_map(|f| engine.push_live(f))
+            .map(|out| out.normalized)
+            .collect();
+        assert_eq!(live.len(), 70 - 29);
+        assert_poses_close(&live, &offline[..70 - 29], 1e-4, "live vs offline, 3-D head");
     }
 
     #[test]

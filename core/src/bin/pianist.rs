@@ -10,21 +10,23 @@ use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use pianist_core::body::lift::lift_sequence;
-use pianist_core::generate::{generate, GenerateOptions};
+use pianist_core::body::fit::project_body;
+use pianist_core::generate::{generate, generate_bodies, GenerateOptions};
 use pianist_core::input::frames::Framing;
 use pianist_core::input::metric::Meter;
 use pianist_core::input::midi::TrackSelection;
 use pianist_core::input::piece::{load_piece, Piece, PieceOptions};
 use pianist_core::input::window::MetricMode;
-use pianist_core::io::avatar::{write_avatar_from_2d, AvatarFormat};
+use pianist_core::io::avatar::{write_avatar_bodies, write_avatar_from_2d, AvatarFormat};
 use pianist_core::io::motion::{write_motion, MotionFormat};
 use pianist_core::network::file::PianistModel;
-use pianist_core::network::model::{default_device, ModelConfig};
+use pianist_core::network::model::{default_device, ModelConfig, OutputSpace};
 use pianist_core::skeleton::{CoordFrame, Pose};
 use pianist_core::synthesis::procedural::{perform, Style};
 use pianist_core::training::dataset::{
-    image_plane_from, mean_absolute_error, mean_pose, model_mae, procedural_recording,
-    read_motion_for, recording_from_motion, style_presets, synthetic_piece, synthetic_recordings,
+    image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose, model_mae,
+    model_body_error_mm, procedural_recording, read_motion_for, recording_from_motion,
+    style_presets, synthetic_piece, synthetic_recordings,
 };
 use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
@@ -52,6 +54,25 @@ enum GeneratorKind {
     Model,
     /// The procedural performer (no network).
     Procedural,
+}
+
+/// What a trained network outputs (`pianist train --output`).
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum OutputArg {
+    /// The paper's 2-D skeleton in per-piece normalized image coordinates.
+    Image2d,
+    /// The seated 3-D body's 8 skeleton joints in metres (trained on the procedural
+    /// performer's bodies; not on --recording motion files, which are 2-D).
+    Body3d,
+}
+
+impl OutputArg {
+    fn space(self) -> OutputSpace {
+        match self {
+            OutputArg::Image2d => OutputSpace::Image2d,
+            OutputArg::Body3d => OutputSpace::Body3d,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -139,7 +160,9 @@ enum Command {
         input: PathBuf,
         #[command(flatten)]
         beats: BeatArgs,
-        /// Model: a model file, `chainer:PATH` (the authors' model.npz), or `embedded`.
+        /// Model: a model file, `chainer:PATH` (the authors' model.npz), or `embedded` (the
+        /// embedded 2-D model, or for 3-D outputs, .bvh, .glb and --body3d, the embedded 3-D
+        /// model; `embedded-2d` and `embedded-3d` name one of them).
         #[arg(long, default_value = "embedded")]
         model: String,
         /// What generates the motion.
@@ -158,7 +181,8 @@ enum Command {
         #[arg(long)]
         no_smooth: bool,
         /// Also write the seated 3-D body (metres) of every frame: `body_m` in JSON and JSON
-        /// Lines, 36 more columns in CSV (the 2-D skeleton lifted to the body).
+        /// Lines, 36 more columns in CSV (a 3-D model's fitted body; a 2-D skeleton lifted to
+        /// the body).
         #[arg(long)]
         body3d: bool,
         /// Reproduce the authors' script: the first instrument read as their pretty_midi does,
@@ -170,7 +194,8 @@ enum Command {
         #[arg(long)]
         batch_norm_per_window: bool,
         /// Output file: .json, .csv or .jsonl (2-D motion), or .bvh or .glb (a 3-D rig for
-        /// Blender, three.js and game engines: the 2-D motion lifted to the seated body).
+        /// Blender, three.js and game engines: a 3-D model's body, or the 2-D motion lifted to
+        /// the seated body).
         #[arg(long, short)]
         out: PathBuf,
     },
@@ -315,6 +340,10 @@ struct TrainArgs {
     /// Add a left-hand hint channel to the piano roll.
     #[arg(long)]
     hand_hint: bool,
+    /// What the network outputs: the 2-D image skeleton, or the 3-D body (trained on the
+    /// procedural performer's bodies).
+    #[arg(long, value_enum, default_value = "image2d")]
+    output: OutputArg,
     /// The model file to write.
     #[arg(long, short)]
     out: PathBuf,
@@ -418,12 +447,29 @@ fn run(cli: Cli) -> Result<()> {
                 options.framing = Framing::Authors2019;
             }
             let piece = load_piece(&input, &options)?;
+            let wants_3d = avatar.is_some() || body3d;
+            // For 3-D outputs the embedded 3-D model is the default; --compat-2019 reproduces
+            // the authors' 2-D script, so it keeps the 2-D default (lifted).
+            let spec = if wants_3d && model == "embedded" && !compat_2019 {
+                "embedded-3d"
+            } else {
+                model.as_str()
+            };
             let started = Instant::now();
+            // A 3-D model's own bodies (fitted to the rest bones), else None (the lift).
+            let mut own_bodies = None;
             let (poses, plane) = match generator {
                 GeneratorKind::Model => {
-                    let mut model = PianistModel::load_spec(&model)?;
+                    let mut model = PianistModel::load_spec(spec)?;
                     if batch_norm_per_window {
                         model.net.batch_norm_per_window = true;
+                    }
+                    let is_3d = model.header.config.output == OutputSpace::Body3d;
+                    if is_3d && compat_2019 {
+                        bail!(
+                            "{spec}: a 3-D model; --compat-2019 reproduces the authors' 2-D \
+                             script and takes a 2-D model"
+                        );
                     }
                     let metric = if beats.no_metric || !model.header.config.metric_branch {
                         MetricMode::Off
@@ -436,7 +482,18 @@ fn run(cli: Cli) -> Result<()> {
                         compat_2019,
                         ..Default::default()
                     };
-                    (generate(&model, &piece.frames, &gen), model.image_plane())
+                    let plane = model.image_plane();
+                    if is_3d {
+                        let bodies = generate_bodies(&model, &piece.frames, &gen);
+                        let poses = bodies
+                            .iter()
+                            .map(|b| plane.to_normalized(&project_body(b)))
+                            .collect();
+                        own_bodies = Some(bodies);
+                        (poses, plane)
+                    } else {
+                        (generate(&model, &piece.frames, &gen), plane)
+                    }
                 }
                 GeneratorKind::Procedural => {
                     let plane = pianist_core::skeleton::ImagePlane::default();
@@ -464,23 +521,47 @@ fn run(cli: Cli) -> Result<()> {
                 poses.iter().map(|p| plane.to_pixels(p)).collect()
             };
             if let Some(avatar) = avatar {
-                let px = pixels(&poses);
                 let exported = Instant::now();
-                let report = write_avatar_from_2d(&out, avatar, &px)?;
+                let how = if let Some(bodies) = &own_bodies {
+                    write_avatar_bodies(&out, avatar, bodies)?;
+                    format!("3-D model {spec}, its joints fitted to the body's bones")
+                } else {
+                    let report = write_avatar_from_2d(&out, avatar, &pixels(&poses))?;
+                    let source = match generator {
+                        GeneratorKind::Model => format!("2-D model {spec} "),
+                        GeneratorKind::Procedural => String::new(),
+                    };
+                    format!(
+                        "{source}lifted to 3-D (reprojection mean {:.2} px, max {:.1} px, {} joints \
+                         out of reach)",
+                        report.mean_reprojection_px,
+                        report.max_reprojection_px,
+                        report.out_of_reach,
+                    )
+                };
                 let export_s = exported.elapsed().as_secs_f64();
                 eprintln!(
-                    "{generated}; lifted to 3-D (reprojection mean {:.2} px, max {:.1} px, {} \
-                     joints out of reach) and exported in {:.3} s ({:.0} frames/s); wrote {}",
-                    report.mean_reprojection_px,
-                    report.max_reprojection_px,
-                    report.out_of_reach,
+                    "{generated}; {how} and exported in {:.3} s ({:.0} frames/s); wrote {}",
                     export_s,
-                    px.len() as f64 / export_s.max(1e-9),
+                    poses.len() as f64 / export_s.max(1e-9),
                     out.display()
                 );
                 return Ok(());
             }
-            let bodies = body3d.then(|| lift_sequence(&pixels(&poses)).0);
+            let (bodies, how) = match (body3d, own_bodies) {
+                (false, _) => (None, String::new()),
+                (true, Some(bodies)) => (
+                    Some(bodies),
+                    format!("; body from the 3-D model {spec}, fitted to the body's bones"),
+                ),
+                (true, None) => (
+                    Some(lift_sequence(&pixels(&poses)).0),
+                    match generator {
+                        GeneratorKind::Model => format!("; body: 2-D model {spec} lifted to 3-D"),
+                        GeneratorKind::Procedural => "; body lifted to 3-D".to_owned(),
+                    },
+                ),
+            };
             let (frame, poses) = match coords {
                 Coords::Normalized => (CoordFrame::Normalized, poses),
                 Coords::Pixels => {
@@ -500,7 +581,7 @@ fn run(cli: Cli) -> Result<()> {
                 frame.body_m = Some(body);
             }
             write_motion(&out, &clip, format)?;
-            eprintln!("{generated}; wrote {}", out.display());
+            eprintln!("{generated}{how}; wrote {}", out.display());
             Ok(())
         }
         Command::Train(args) => run_train(args),
@@ -690,6 +771,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
     );
     let model_config = ModelConfig {
         roll_channels: if args.hand_hint { 2 } else { 1 },
+        output: args.output.space(),
         ..Default::default()
     };
     let config = TrainConfig {
@@ -753,7 +835,8 @@ fn run_train(args: TrainArgs) -> Result<()> {
     bar.finish();
     let last = history.last().cloned().or(last);
     model.header.description = format!(
-        "trained by `pianist train` on {} recordings ({} frames), {} epochs ({} joints-only), seed {}, final loss {:.4}, joint MAE {:.4}",
+        "trained by `pianist train` ({} output) on {} recordings ({} frames), {} epochs ({} joints-only), seed {}, final loss {:.4}, joint MAE {:.4}",
+        args.output.space().name(),
         recordings.len(),
         frames,
         history.len(),
@@ -802,6 +885,7 @@ fn check_data_options(data: &DataArgs) -> Result<()> {
 /// The training options of the command line, checked like [`TrainConfig::validate`].
 fn check_train_options(args: &TrainArgs) -> Result<()> {
     check_data_options(&args.data)?;
+    check_output_data(args.output.space(), &args.data)?;
     TrainConfig {
         epochs: args.epochs,
         joint_only_epochs: args.joint_only_epochs,
@@ -816,9 +900,25 @@ fn check_train_options(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// Refuses data a model with this output cannot learn from or be measured on: motion files
+/// (`--recording`) are 2-D, and a 3-D model needs the procedural performer's bodies.
+fn check_output_data(output: OutputSpace, data: &DataArgs) -> Result<()> {
+    if output == OutputSpace::Body3d && !data.recordings.is_empty() {
+        bail!(
+            "--recording reads 2-D motion, which has no 3-D body for a 3-D model (--output \
+             body3d): use --synthetic N or --procedural-midi MIDI"
+        );
+    }
+    Ok(())
+}
+
 fn run_eval(args: EvalArgs) -> Result<()> {
     check_data_options(&args.data)?;
     let model = PianistModel::load_spec(&args.model)?;
+    if model.header.config.output == OutputSpace::Body3d {
+        check_output_data(OutputSpace::Body3d, &args.data)?;
+        return run_eval_3d(&model, &args.data);
+    }
     let (recordings, _) = load_data(&args.data)?;
     let metric = if args.data.no_metric || !model.header.config.metric_branch {
         MetricMode::Off
@@ -843,6 +943,42 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     }
     let n = recordings.len() as f64;
     println!("| **mean** | **{:.4}** | **{:.4}** |", m_sum / n, b_sum / n);
+    Ok(())
+}
+
+/// `pianist eval` of a 3-D model: per recording the mean 3-D joint error (mm, the 12 joints,
+/// the pelvis fixed) of its fitted bodies against the performer's own, beside the
+/// performer's mean body over the recording (the statue) and the embedded 2-D model's
+/// skeleton lifted to 3-D. Raw output (no smoothing), as the 2-D evaluation.
+fn run_eval_3d(model: &PianistModel, data: &DataArgs) -> Result<()> {
+    let (recordings, _) = load_data(data)?;
+    let options = |m: &PianistModel| GenerateOptions {
+        metric: if data.no_metric || !m.header.config.metric_branch {
+            MetricMode::Off
+        } else {
+            MetricMode::On
+        },
+        smooth: false,
+        ..Default::default()
+    };
+    let errors = model_body_error_mm(model, &recordings, &options(model));
+    let lifted_model = PianistModel::try_embedded_default()?;
+    let lifted = model_body_error_mm(&lifted_model, &recordings, &options(&lifted_model));
+    println!("| recording | 3-D model (mm) | statue (mm) | embedded 2-D lifted (mm) |");
+    println!("|---|---|---|---|");
+    let (mut sums, mut frames) = ([0.0f64; 3], 0usize);
+    for ((rec, e), l) in recordings.iter().zip(&errors).zip(&lifted) {
+        let statue = mean_joint_error_mm(&vec![mean_body(&rec.bodies); rec.bodies.len()], &rec.bodies);
+        println!("| {} | {e:.1} | {statue:.1} | {l:.1} |", rec.name);
+        // Frame-weighted, as scripts/heldout3d.py.
+        let n = rec.frames.len();
+        for (s, v) in sums.iter_mut().zip([*e, statue, *l]) {
+            *s += v * n as f64;
+        }
+        frames += n;
+    }
+    let [e, statue, l] = sums.map(|s| s / frames.max(1) as f64);
+    println!("| **mean** | **{e:.1}** | **{statue:.1}** | **{l:.1}** |");
     Ok(())
 }
 

@@ -259,7 +259,7 @@ pub fn lift_pose(
 
 /// The spine at its two rest lengths from the pelvis and the neck, bent to the side the rest
 /// pose bends it (in the plane of the trunk and the rest bend).
-fn spine_between(body: &LiftBody, pelvis: DVec3, neck: DVec3) -> DVec3 {
+pub(crate) fn spine_between(body: &LiftBody, pelvis: DVec3, neck: DVec3) -> DVec3 {
     let a = body.bone_length_m(joint3::SPINE);
     let b = body.bone_length_m(joint3::NECK);
     let d = neck - pelvis;

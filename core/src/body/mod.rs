@@ -8,6 +8,7 @@
 //! treble (the player's right), `y` up, `z` from the keyboard toward the player (the player
 //! faces `-z`). The origin is on the floor under middle C's front edge.
 
+pub mod fit;
 pub mod lift;
 pub mod rig;
 

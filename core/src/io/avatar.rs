@@ -60,6 +60,22 @@ pub fn write_avatar(
     Ok(())
 }
 
+/// Writes bodies that already have the lift body's bones (a 3-D model's fitted bodies,
+/// [`crate::body::fit`]) to `path`; the rig's rest pose is the lift's rest body, as for
+/// [`write_avatar_from_2d`].
+pub fn write_avatar_bodies(
+    path: &Path,
+    format: AvatarFormat,
+    bodies: &[Pose3],
+) -> Result<(), AvatarError> {
+    if bodies.is_empty() {
+        return Err(AvatarError::Empty {
+            path: path.to_owned(),
+        });
+    }
+    write_avatar(path, format, &LiftBody::rest().rest, bodies)
+}
+
 /// Lifts 2-D poses in pixels of the authors' image plane to the body and writes them to
 /// `path`; the rig's rest pose is the lift's rest body. Returns how far the lifted body's
 /// projection is from the input.

@@ -269,6 +269,11 @@ impl ChainerNet {
                 "Chainer's order covers the authors' network, which has no metric branch".into(),
             ));
         }
+        if config.output != crate::network::model::OutputSpace::Image2d {
+            return Err(ChainerOrderError::Unsupported(
+                "Chainer's order covers the authors' network, which has a 2-D head".into(),
+            ));
+        }
         let net = &model.net;
         let sizes = Sizes::new(config.pool1, config.pool2);
         for (pool, kernel, name) in [

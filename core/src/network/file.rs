@@ -23,6 +23,10 @@ pub const MODEL_FORMAT_VERSION: u32 = 1;
 /// The embedded default model (trained on procedural-performer motion, see the README).
 static EMBEDDED_DEFAULT: &[u8] = include_bytes!("../../assets/default_model.safetensors");
 
+/// The embedded default 3-D model: the same network with a 3-D head, trained on the
+/// procedural performer's bodies; the default for 3-D outputs (BVH, glTF, `--body3d`).
+static EMBEDDED_DEFAULT_3D: &[u8] = include_bytes!("../../assets/default_model_3d.safetensors");
+
 /// Everything about a model besides its weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelHeader {
@@ -180,10 +184,26 @@ impl PianistModel {
         Self::try_embedded_default().expect("the embedded model is checked by a unit test")
     }
 
-    /// Loads a model from a spec: `embedded`, a model file path, or `chainer:PATH`.
+    /// The embedded 3-D model ([`OutputSpace::Body3d`]), for callers that must not panic.
+    ///
+    /// [`OutputSpace::Body3d`]: crate::network::model::OutputSpace::Body3d
+    pub fn try_embedded_default_3d() -> Result<Self, ModelError> {
+        Self::from_bytes(EMBEDDED_DEFAULT_3D, "embedded default 3-D model")
+    }
+
+    /// The embedded 3-D model; it always decodes (a unit test checks it).
+    pub fn embedded_default_3d() -> Self {
+        Self::try_embedded_default_3d().expect("the embedded 3-D model is checked by a unit test")
+    }
+
+    /// Loads a model from a spec: `embedded` (or `embedded-2d`: the 2-D default),
+    /// `embedded-3d` (the 3-D default), a model file path, or `chainer:PATH`.
     pub fn load_spec(spec: &str) -> Result<Self, ModelError> {
-        if spec == "embedded" || spec == "default" {
+        if spec == "embedded" || spec == "default" || spec == "embedded-2d" {
             return Self::try_embedded_default();
+        }
+        if spec == "embedded-3d" {
+            return Self::try_embedded_default_3d();
         }
         if let Some(path) = spec.strip_prefix("chainer:") {
             return crate::network::chainer_import::load_chainer_npz(Path::new(path));
@@ -356,6 +376,33 @@ mod tests {
     }
 
     #[test]
+    fn embedded_3d_model_loads_and_gives_24_finite_values_per_frame() {
+        use crate::network::model::OutputSpace;
+        let model = PianistModel::embedded_default_3d();
+        assert_eq!(model.header.config.output, OutputSpace::Body3d);
+        assert_eq!(
+            PianistModel::load_spec("embedded-3d").unwrap().header,
+            model.header
+        );
+        assert_eq!(
+            PianistModel::load_spec("embedded-2d").unwrap().header,
+            PianistModel::embedded_default().header
+        );
+        let device = default_device();
+        let channels = model.header.config.roll_channels;
+        let (out, _) = model.net.forward_sequence(
+            roll_tensor(vec![0.0; 2 * ROLL_LEN * channels], 2, channels, &device),
+            metric_tensor(vec![0.0; 2 * METRIC_LEN], 2, &device),
+            1,
+            None,
+        );
+        let out = to_vec(out);
+        assert_eq!(out.len(), 48);
+        assert!(out.iter().all(|v| v.is_finite()));
+        assert!(EMBEDDED_DEFAULT_3D.len() < 3_000_000);
+    }
+
+    #[test]
     fn save_and_load_round_trip() {
         let device = default_device();
         let mut model = PianistModel::new(ModelConfig::default(), &device);
@@ -368,6 +415,40 @@ mod tests {
         let a = to_vec(model.net.roll_fc.weight.val());
         let b = to_vec(back.net.roll_fc.weight.val());
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn the_output_space_survives_a_round_trip_and_old_headers_read_as_2d() {
+        use crate::network::model::OutputSpace;
+        let device = default_device();
+        let model = PianistModel::new(
+            ModelConfig {
+                output: OutputSpace::Body3d,
+                ..ModelConfig::default()
+            },
+            &device,
+        );
+        let back = PianistModel::from_bytes(&model.to_bytes().unwrap(), "3d").unwrap();
+        assert_eq!(back.header.config.output, OutputSpace::Body3d);
+        assert_eq!(back.net.output_values(), 24);
+        assert_eq!(
+            back.header.config.parameter_count(),
+            model.header.config.parameter_count()
+        );
+        // A header written before the field existed (the embedded default's is one).
+        let (_, metadata) = safetensors::SafeTensors::read_metadata(EMBEDDED_DEFAULT).unwrap();
+        let json = &metadata.metadata().as_ref().unwrap()[HEADER_KEY];
+        assert!(!json.contains("\"output\""), "{json}");
+        let header: ModelHeader = serde_json::from_str(json).unwrap();
+        assert_eq!(header.config.output, OutputSpace::Image2d);
+        let embedded = PianistModel::embedded_default();
+        assert_eq!(embedded.header.config.output, OutputSpace::Image2d);
+        assert_eq!(embedded.net.output_values(), 16);
+        // 3-D weights under a 2-D header do not load.
+        let mut lying = model.clone();
+        lying.header.config.output = OutputSpace::Image2d;
+        let err = PianistModel::from_bytes(&lying.to_bytes().unwrap(), "lying").unwrap_err();
+        assert!(matches!(err, ModelError::Shape { .. }), "{err}");
     }
 
     #[test]

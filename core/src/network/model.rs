@@ -1,5 +1,6 @@
 //! The network of the paper (burn): a piano-roll CNN and a metric CNN feed two stacked LSTMs
-//! and a linear layer that outputs 8 joints x (x, y) per frame.
+//! and a linear layer that outputs 8 joints x (x, y) per frame, or, with the 3-D head
+//! ([`OutputSpace::Body3d`]), the same 8 joints x (x, y, z) of the seated body.
 //!
 //! Two forward paths compute the same numbers: [`PianistNet::forward_sequence`] runs batches
 //! of frame sequences (training, offline generation) and [`PianistNet::step`] one frame with
@@ -15,7 +16,7 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
-use crate::skeleton::POSE_VALUES;
+use crate::skeleton::Pose;
 
 /// Burn's backends draw initial weights from one random generator per process, so a seeded
 /// initialization repeats only if no other one draws between its seed and its draws: every
@@ -63,6 +64,61 @@ pub fn training_backend_name() -> &'static str {
     }
 }
 
+/// What the network's linear head outputs per frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputSpace {
+    /// The paper's output: 8 joints x (x, y) in per-piece normalized image coordinates,
+    /// interleaved (16 values). Every model before the 3-D head is one.
+    #[default]
+    Image2d,
+    /// The seated 3-D body: the 8 skeleton joints (in the 2-D joint order, body joints
+    /// [`crate::body::JOINT3_OF_2D`]) x (x, y, z) in the world frame, relative to
+    /// [`crate::body::fit::BODY_ORIGIN_M`] and divided by [`crate::body::fit::BODY_SCALE_M`]
+    /// (24 values). No per-piece normalization: the body is already in metres.
+    Body3d,
+}
+
+impl OutputSpace {
+    /// Coordinates per joint: 2 or 3.
+    pub fn coords(self) -> usize {
+        match self {
+            OutputSpace::Image2d => 2,
+            OutputSpace::Body3d => 3,
+        }
+    }
+
+    /// Values per frame: 16 or 24.
+    pub fn values(self) -> usize {
+        crate::skeleton::JOINT_COUNT * self.coords()
+    }
+
+    /// The name the command line and reports use (`image2d`, `body3d`).
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputSpace::Image2d => "image2d",
+            OutputSpace::Body3d => "body3d",
+        }
+    }
+
+    /// The normalized 2-D pose of one frame of output: the values themselves for a 2-D head;
+    /// for a 3-D head the fitted body ([`crate::body::fit::fit_body_values`]) through the
+    /// authors' camera, mapped to normalized coordinates by `plane`. Allocation-free (the live
+    /// engine calls it per frame).
+    pub fn normalized_pose(self, values: &[f32], plane: &crate::skeleton::ImagePlane) -> Pose {
+        match self {
+            OutputSpace::Image2d => Pose::from_interleaved(values),
+            OutputSpace::Body3d => {
+                let body = crate::body::fit::fit_body_values(values);
+                plane.to_normalized(&crate::body::fit::project_body(&body))
+            }
+        }
+    }
+}
+
+/// Largest number of values per frame of any output space (the 3-D head's 24).
+pub const MAX_OUTPUT_VALUES: usize = 24;
+
 /// Shape of the network; the default is the authors' published network plus the paper's
 /// metric branch.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +148,9 @@ pub struct ModelConfig {
     pub lstm1_hidden: usize,
     /// Hidden size of the second LSTM.
     pub lstm2_hidden: usize,
+    /// What the linear head outputs; absent in every model file written before the 3-D head,
+    /// which therefore read as 2-D.
+    pub output: OutputSpace,
 }
 
 impl Default for ModelConfig {
@@ -109,6 +168,7 @@ impl Default for ModelConfig {
             metric_features: 10,
             lstm1_hidden: 128,
             lstm2_hidden: 50,
+            output: OutputSpace::Image2d,
         }
     }
 }
@@ -234,7 +294,7 @@ impl ModelConfig {
         }
         total = total.checked_add(lstm(self.lstm_input(), self.lstm1_hidden)?)?;
         total = total.checked_add(lstm(self.lstm1_hidden, self.lstm2_hidden)?)?;
-        total.checked_add(linear(self.lstm2_hidden, POSE_VALUES)?)
+        total.checked_add(linear(self.lstm2_hidden, self.output.values())?)
     }
 
     /// A network with freshly initialized weights.
@@ -287,7 +347,7 @@ impl ModelConfig {
             }),
             lstm1: lstm(self.lstm_input(), self.lstm1_hidden),
             lstm2: lstm(self.lstm1_hidden, self.lstm2_hidden),
-            out: LinearConfig::new(self.lstm2_hidden, POSE_VALUES).init(device),
+            out: LinearConfig::new(self.lstm2_hidden, self.output.values()).init(device),
             activation: LeakyReluConfig::new().with_negative_slope(0.2).init(),
             batch_norm_per_window: false,
         }
@@ -321,7 +381,8 @@ pub struct PianistNet {
     pub lstm1: Lstm,
     /// Second LSTM.
     pub lstm2: Lstm,
-    /// LSTM output to 8 joints x (x, y), interleaved.
+    /// LSTM output to 8 joints x (x, y) interleaved, or x (x, y, z) for a 3-D head
+    /// ([`ModelConfig::output`]).
     pub out: Linear,
     /// Leaky ReLU, slope 0.2.
     pub activation: LeakyRelu,
@@ -394,7 +455,8 @@ impl PianistNet {
 
     /// The recurrent part over per-frame features.
     ///
-    /// `features`: `[batch, time, lstm_input]` -> `[batch, time, 16]` and the final state.
+    /// `features`: `[batch, time, lstm_input]` -> `[batch, time, outputs]` (16, or 24 for a
+    /// 3-D head) and the final state.
     pub fn recurrent(&self, features: Tensor<3>, state: Option<NetState>) -> (Tensor<3>, NetState) {
         let (s1, s2) = match state {
             Some(s) => (Some(s.lstm1), Some(s.lstm2)),
@@ -408,13 +470,14 @@ impl PianistNet {
                 lstm1: s1,
                 lstm2: s2,
             },
-        ) // [b, t, 16]
+        ) // [b, t, outputs]
     }
 
     /// Sequence path: `batch` sequences of `time` frames, windows in (batch, time) order.
     ///
     /// `roll`: `[batch * time, roll_channels, 128, 60]`, `metric`: `[batch * time, 1, 3, 60]`
-    /// -> `[batch, time, 16]` normalized coordinates, and the final state.
+    /// -> `[batch, time, outputs]` (normalized coordinates, or the 3-D head's body units), and
+    /// the final state.
     pub fn forward_sequence(
         &self,
         roll: Tensor<4>,
@@ -439,7 +502,7 @@ impl PianistNet {
     /// the windows are then cut from the strips and run on [`Self::forward_sequence`].
     ///
     /// `roll`: `[batch, roll_channels, 128, time + 59]`, `metric`: `[batch, 1, 3, time + 59]`
-    /// -> `[batch, time, 16]` and the final state.
+    /// -> `[batch, time, outputs]` and the final state.
     pub fn forward_strips(
         &self,
         roll: Tensor<4>,
@@ -517,6 +580,11 @@ impl PianistNet {
         self.recurrent(features.reshape([batch, time, f]), state)
     }
 
+    /// Values per frame of the linear head (16, or 24 for a 3-D head).
+    pub fn output_values(&self) -> usize {
+        self.out.weight.dims()[1]
+    }
+
     /// Whether both time pools tile a window's columns exactly (no partial last column), so
     /// that every pooled column of a window is a pooled column of the strip: what
     /// [`Self::forward_strips`] needs to gather windows from strips (true for the default).
@@ -533,7 +601,7 @@ impl PianistNet {
     }
 
     /// Streaming step: one window, batch 1. `roll`: `[1, c, 128, 60]`, `metric`: `[1, 1, 3, 60]`
-    /// -> `[1, 16]` and the state for the next frame.
+    /// -> `[1, outputs]` and the state for the next frame.
     pub fn step(
         &self,
         roll: Tensor<4>,
@@ -541,7 +609,7 @@ impl PianistNet {
         state: Option<NetState>,
     ) -> (Tensor<2>, NetState) {
         let (out, state) = self.forward_sequence(roll, metric, 1, state);
-        (out.reshape([1, POSE_VALUES]), state)
+        (out.reshape([1, self.output_values()]), state)
     }
 }
 
@@ -636,7 +704,7 @@ mod tests {
             );
             state = Some(s);
             for (k, v) in to_vec(out).iter().enumerate() {
-                let expected = seq[i * POSE_VALUES + k];
+                let expected = seq[i * crate::skeleton::POSE_VALUES + k];
                 assert!(
                     (v - expected).abs() < 1e-5,
                     "frame {i} value {k}: {v} vs {expected}"

@@ -4,7 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::generate::{generate, GenerateOptions};
+use crate::body::Pose3;
+use crate::generate::{generate, generate_bodies, GenerateOptions};
 use crate::input::midi::{Performance, TempoMap};
 use crate::input::piece::{BeatSource, Piece};
 use crate::input::time::FPS;
@@ -12,7 +13,7 @@ use crate::io::motion::{read_motion_json, read_openpose_dir, MotionClip, MotionE
 use crate::network::file::PianistModel;
 use crate::skeleton::{CoordFrame, ImagePlane, Normalization, Pose, JOINT_COUNT};
 use crate::synthesis::compose::compose;
-use crate::synthesis::procedural::{perform, Style};
+use crate::synthesis::procedural::{perform_bodies, Style};
 use crate::training::train::Recording;
 
 /// Why a recording could not be made.
@@ -65,33 +66,38 @@ pub fn recording_from_motion(
             frames: piece.frames.clone(),
             poses,
             valid,
+            bodies: Vec::new(),
         },
         norm,
     ))
 }
 
-/// The procedural performer's motion for a piece as a training recording (pixels too).
+/// The procedural performer's motion for a piece as a training recording (pixels too), with
+/// the performer's 3-D bodies (the targets of a 3-D model).
 pub fn procedural_recording(
     name: &str,
     piece: &Piece,
     style: &Style,
     seed: u64,
 ) -> (Recording, Normalization, Vec<Pose>) {
-    let pixels = perform(
+    let (pixels, bodies): (Vec<Pose>, Vec<Pose3>) = perform_bodies(
         &piece.performance.notes,
         &piece.beats,
         piece.frames.len(),
         style,
         seed,
-    );
+    )
+    .into_iter()
+    .unzip();
     let mut clip = MotionClip::new(CoordFrame::Pixels, None);
     clip.frames = pixels
         .iter()
         .enumerate()
         .map(|(i, p)| crate::io::motion::MotionFrame::new(i as i64, i as f64 / FPS, *p))
         .collect();
-    let (rec, norm) =
+    let (mut rec, norm) =
         recording_from_motion(name, piece, &clip).expect("procedural poses are finite");
+    rec.bodies = bodies;
     (rec, norm, pixels)
 }
 
@@ -232,5 +238,61 @@ pub fn model_mae(
     recordings
         .iter()
         .map(|r| mean_absolute_error(&generate(model, &r.frames, options), r))
+        .collect()
+}
+
+/// Mean distance per joint between two sequences of bodies, in millimetres: over all 12 joints
+/// of every frame both have (the pelvis, fixed in both, counts as 0, as in
+/// `scripts/heldout3d.py`); NaN when there is no frame.
+pub fn mean_joint_error_mm(predicted: &[Pose3], truth: &[Pose3]) -> f64 {
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for (a, b) in predicted.iter().zip(truth) {
+        for (p, q) in a.joints_m.iter().zip(&b.joints_m) {
+            let d2: f64 = p.iter().zip(q).map(|(x, y)| f64::from(x - y).powi(2)).sum();
+            sum += d2.sqrt();
+            count += 1;
+        }
+    }
+    if count == 0 {
+        f64::NAN
+    } else {
+        sum / count as f64 * 1000.0
+    }
+}
+
+/// The mean body of a sequence (the 3-D statue baseline).
+pub fn mean_body(bodies: &[Pose3]) -> Pose3 {
+    let mut sum = [[0.0f64; 3]; crate::body::JOINT3_COUNT];
+    for b in bodies {
+        for (s, p) in sum.iter_mut().zip(&b.joints_m) {
+            for (a, v) in s.iter_mut().zip(p) {
+                *a += f64::from(*v);
+            }
+        }
+    }
+    let n = bodies.len().max(1) as f64;
+    let mut mean = Pose3::default();
+    for (m, s) in mean.joints_m.iter_mut().zip(sum) {
+        *m = s.map(|v| (v / n) as f32);
+    }
+    mean
+}
+
+/// Per recording, the mean 3-D joint error in mm of a model's bodies ([`generate_bodies`]: a
+/// 3-D model's fitted body, a 2-D model's lifted skeleton) against the recording's own
+/// bodies; NaN for a recording without bodies.
+pub fn model_body_error_mm(
+    model: &PianistModel,
+    recordings: &[Recording],
+    options: &GenerateOptions,
+) -> Vec<f64> {
+    recordings
+        .iter()
+        .map(|r| {
+            if r.bodies.len() != r.frames.len() {
+                return f64::NAN;
+            }
+            mean_joint_error_mm(&generate_bodies(model, &r.frames, options), &r.bodies)
+        })
         .collect()
 }

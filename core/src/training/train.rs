@@ -28,10 +28,12 @@ use serde::{Deserialize, Serialize};
 use crate::input::frames::FrameInput;
 use crate::input::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES};
 use crate::network::file::{ModelError, PianistModel};
+use crate::body::fit::body_values;
+use crate::body::Pose3;
 use crate::network::model::{
-    default_device, to_vec, training_device, ModelConfig, NetState, PianistNet,
+    default_device, to_vec, training_device, ModelConfig, NetState, OutputSpace, PianistNet,
 };
-use crate::skeleton::{Pose, JOINT_COUNT, LIMBS, POSE_VALUES};
+use crate::skeleton::{Pose, JOINT_COUNT, LIMBS};
 
 /// One piece to learn from: per-frame inputs and the normalized target poses.
 #[derive(Clone, Debug)]
@@ -44,6 +46,10 @@ pub struct Recording {
     pub poses: Vec<Pose>,
     /// Which joints of each frame are present and confident.
     pub valid: Vec<[bool; JOINT_COUNT]>,
+    /// The performer's 3-D body per frame, in metres, when the recording has one (the
+    /// procedural performer's recordings); empty for motion files, which are 2-D. A 3-D model
+    /// ([`OutputSpace::Body3d`]) trains on these ([`crate::body::fit::body_values`]).
+    pub bodies: Vec<Pose3>,
 }
 
 /// Settings of a training run.
@@ -223,6 +229,12 @@ pub enum TrainError {
     /// A training setting is out of range.
     #[error("{0}")]
     BadOption(String),
+    /// A 3-D model was asked of a recording without 3-D bodies.
+    #[error(
+        "{0}: no 3-D body to train a 3-D model on (motion files are 2-D; the procedural \
+         performer's recordings carry their bodies)"
+    )]
+    NoBodies(String),
     /// The loss became NaN or infinite.
     #[error("the loss diverged (not finite) at epoch {epoch}")]
     Diverged {
@@ -309,9 +321,11 @@ struct StepBatch {
     roll: Vec<f32>,
     metric: Vec<f32>,
     target: Vec<f32>,
-    /// Per value (16 per frame): 1 where the joint is valid.
+    /// Coordinates per joint of the targets: 2 (image) or 3 (body).
+    coords: usize,
+    /// Per value (16, or 24 for 3-D, per frame): 1 where the joint is valid.
     mask: Vec<f32>,
-    /// Per limb coordinate (14 per frame): 1 where both ends are valid.
+    /// Per limb coordinate (14, or 21 for 3-D, per frame): 1 where both ends are valid.
     limb_mask: Vec<f32>,
     /// Per stream: 0 where the state restarts.
     keep_state: Vec<f32>,
@@ -330,16 +344,19 @@ fn build_step(
     t_len: usize,
     mode: MetricMode,
     channels: usize,
+    output: OutputSpace,
 ) -> StepBatch {
     let b = chunks.len();
     let n = b * t_len;
     let width = strip_columns(t_len);
+    let (values, coords) = (output.values(), output.coords());
     let mut batch = StepBatch {
         roll: vec![0.0; b * channels * PITCHES * width],
         metric: vec![0.0; b * METRIC_ROWS * width],
-        target: vec![0.0; n * POSE_VALUES],
-        mask: vec![0.0; n * POSE_VALUES],
-        limb_mask: vec![0.0; n * LIMBS.len() * 2],
+        target: vec![0.0; n * values],
+        coords,
+        mask: vec![0.0; n * values],
+        limb_mask: vec![0.0; n * LIMBS.len() * coords],
         keep_state: vec![1.0; b],
         whole_chunk: vec![0.0; b],
         valid_frames: 0,
@@ -376,17 +393,21 @@ fn build_step(
                 break;
             }
             let i = s * t_len + t;
-            let values = rec.poses[f].to_interleaved();
-            batch.target[i * POSE_VALUES..(i + 1) * POSE_VALUES].copy_from_slice(&values);
+            let target = &mut batch.target[i * values..(i + 1) * values];
+            match output {
+                OutputSpace::Image2d => target.copy_from_slice(&rec.poses[f].to_interleaved()),
+                // train() checked that every recording has its bodies.
+                OutputSpace::Body3d => target.copy_from_slice(&body_values(&rec.bodies[f])),
+            }
             let valid = rec.valid[f];
-            let mask = &mut batch.mask[i * POSE_VALUES..(i + 1) * POSE_VALUES];
-            for (xy, &v) in mask.chunks_exact_mut(2).zip(&valid) {
-                xy.fill(v as u8 as f32);
+            let mask = &mut batch.mask[i * values..(i + 1) * values];
+            for (xyz, &v) in mask.chunks_exact_mut(coords).zip(&valid) {
+                xyz.fill(v as u8 as f32);
             }
             for (l, &(a, c)) in LIMBS.iter().enumerate() {
                 let m = (valid[a] && valid[c]) as u8 as f32;
-                batch.limb_mask[(i * LIMBS.len() + l) * 2] = m;
-                batch.limb_mask[(i * LIMBS.len() + l) * 2 + 1] = m;
+                let at = (i * LIMBS.len() + l) * coords;
+                batch.limb_mask[at..at + coords].fill(m);
             }
             batch.valid_frames += valid.iter().any(|&v| v) as usize;
             batch.frames += 1;
@@ -395,17 +416,20 @@ fn build_step(
     batch
 }
 
-/// Limb displacement vectors `child - parent`: `[n, 16]` -> `[n, 14]`.
-fn limbs(poses: Tensor<2>) -> Tensor<2> {
+/// Limb displacement vectors `child - parent` of joints with `coords` coordinates each:
+/// `[n, 16]` -> `[n, 14]` in 2-D, `[n, 24]` -> `[n, 21]` in 3-D.
+fn limbs(poses: Tensor<2>, coords: usize) -> Tensor<2> {
     let parts: Vec<Tensor<2>> = LIMBS
         .iter()
-        .map(|&(a, c)| poses.clone().narrow(1, 2 * c, 2) - poses.clone().narrow(1, 2 * a, 2))
+        .map(|&(a, c)| {
+            poses.clone().narrow(1, coords * c, coords) - poses.clone().narrow(1, coords * a, coords)
+        })
         .collect();
     Tensor::cat(parts, 1)
 }
 
-/// Per chunk and coordinate of `[chunks, frames, 16]` poses: the standard deviation over the
-/// frames and the mean absolute step, `[chunks, 1, 16]` each.
+/// Per chunk and coordinate of `[chunks, frames, values]` poses: the standard deviation over
+/// the frames and the mean absolute step, `[chunks, 1, values]` each.
 fn motion_stats(poses: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
     let t_len = poses.dims()[1];
     let mean = poses.clone().mean_dim(1);
@@ -427,19 +451,16 @@ fn loss(
     [spread_weight, speed_weight]: [f32; 2],
     device: &Device,
 ) -> (Tensor<1>, Tensor<1>) {
-    let n = batch.target.len() / POSE_VALUES;
-    let target: Tensor<2> = Tensor::from_data(
-        TensorData::new(batch.target.clone(), [n, POSE_VALUES]),
-        device,
-    );
-    let mask: Tensor<2> = Tensor::from_data(
-        TensorData::new(batch.mask.clone(), [n, POSE_VALUES]),
-        device,
-    );
+    let values = JOINT_COUNT * batch.coords;
+    let n = batch.target.len() / values;
+    let target: Tensor<2> =
+        Tensor::from_data(TensorData::new(batch.target.clone(), [n, values]), device);
+    let mask: Tensor<2> =
+        Tensor::from_data(TensorData::new(batch.mask.clone(), [n, values]), device);
     let frames = batch.valid_frames.max(1) as f64;
     let coords = batch.mask.iter().sum::<f32>().max(1.0) as f64;
     let joint_abs = (pred.clone() - target.clone()).abs() * mask;
-    // Per frame: the sum over its 16 values, averaged over frames (as torch_ref).
+    // Per frame: the sum over its 16 (or 24) values, averaged over frames (as torch_ref).
     let mut joint_loss = joint_abs.clone().sum() / frames;
     let joint_mae = joint_abs.sum().detach() / coords;
     let chunks = batch.whole_chunk.len();
@@ -450,23 +471,24 @@ fn loss(
             TensorData::new(batch.whole_chunk.clone(), [chunks, 1, 1]),
             device,
         );
-        let (pred_std, pred_step) =
-            motion_stats(pred.clone().reshape([chunks, t_len, POSE_VALUES]));
+        let (pred_std, pred_step) = motion_stats(pred.clone().reshape([chunks, t_len, values]));
         let (target_std, target_step) =
-            motion_stats(target.clone().reshape([chunks, t_len, POSE_VALUES]));
+            motion_stats(target.clone().reshape([chunks, t_len, values]));
         let gap = (pred_std - target_std).abs().mul_scalar(spread_weight)
             + (pred_step - target_step).abs().mul_scalar(speed_weight);
-        // Per chunk: the sum over its 16 coordinates, averaged over whole chunks.
+        // Per chunk: the sum over its coordinates, averaged over whole chunks.
         joint_loss = joint_loss + (gap * whole).sum().div_scalar(whole_chunks);
     }
     if !limb_term {
         return (joint_loss, joint_mae);
     }
     let limb_mask: Tensor<2> = Tensor::from_data(
-        TensorData::new(batch.limb_mask.clone(), [n, LIMBS.len() * 2]),
+        TensorData::new(batch.limb_mask.clone(), [n, LIMBS.len() * batch.coords]),
         device,
     );
-    let limb_loss = ((limbs(pred) - limbs(target)).abs() * limb_mask).sum() / frames;
+    let limb_loss = ((limbs(pred, batch.coords) - limbs(target, batch.coords)).abs() * limb_mask)
+        .sum()
+        / frames;
     (joint_loss + limb_loss, joint_mae)
 }
 
@@ -522,6 +544,12 @@ pub fn train(
         _ => false,
     };
     let channels = model.header.config.roll_channels;
+    let output = model.header.config.output;
+    if output == OutputSpace::Body3d {
+        if let Some(r) = recordings.iter().find(|r| r.bodies.len() != r.frames.len()) {
+            return Err(TrainError::NoBodies(r.name.clone()));
+        }
+    }
     // Moved to the training device (a no-op for a fresh network, which starts there; a
     // resumed or given model comes from the inference device).
     let mut net: PianistNet = model.net.fork(&device).train();
@@ -562,7 +590,8 @@ pub fn train(
         let mut state: Option<NetState> = None;
         for step in 0..steps {
             let chunks: Vec<Option<ChunkRef>> = streams.iter().map(|s| s[step]).collect();
-            let batch = build_step(recordings, &chunks, config.chunk_frames, mode, channels);
+            let batch =
+                build_step(recordings, &chunks, config.chunk_frames, mode, channels, output);
             let b = chunks.len();
             let n = b * config.chunk_frames;
             let keep: Tensor<2> =
@@ -588,7 +617,7 @@ pub fn train(
             let (out, new_state) = net.forward_strips(roll, metric, config.chunk_frames, state);
             state = Some(new_state.detach());
             let (loss_value, mae) = loss(
-                out.reshape([n, POSE_VALUES]),
+                out.reshape([n, output.values()]),
                 &batch,
                 limb_term,
                 [config.spread_weight, config.speed_weight],
@@ -684,6 +713,7 @@ pub fn write_loss_csv(
 mod tests {
     use super::*;
     use crate::input::metric::MetricClass;
+    use crate::skeleton::POSE_VALUES;
 
     /// A recording where the target follows the notes, so there is something to learn.
     fn toy_recording(name: &str, frames: usize, seed: u64) -> Recording {
@@ -713,6 +743,7 @@ mod tests {
             frames: inputs,
             poses,
             valid: vec![[true; JOINT_COUNT]; frames],
+            bodies: Vec::new(),
         }
     }
 
@@ -764,6 +795,71 @@ mod tests {
     }
 
     #[test]
+    fn a_3d_model_learns_the_performers_bodies_and_refuses_recordings_without() {
+        let (recs, _) = crate::training::dataset::synthetic_recordings(2, 4.0, 3);
+        assert!(recs.iter().all(|r| r.bodies.len() == r.frames.len()));
+        let model_config = ModelConfig {
+            output: OutputSpace::Body3d,
+            ..ModelConfig::default()
+        };
+        let config = TrainConfig {
+            epochs: 4,
+            joint_only_epochs: 2,
+            chunk_frames: 16,
+            batch_size: 4,
+            learning_rate: 3e-3,
+            ..Default::default()
+        };
+        let (model, history) =
+            train(None, model_config.clone(), &recs, &config, None, &mut |_| {}).unwrap();
+        assert_eq!(model.header.config.output, OutputSpace::Body3d);
+        assert_eq!(model.net.output_values(), 24);
+        assert!(
+            history[1].joint_mae < history[0].joint_mae,
+            "stage 1: {history:?}"
+        );
+        assert!(
+            history[3].joint_mae < history[2].joint_mae,
+            "stage 2: {history:?}"
+        );
+        let flat = toy_recording("motion file", 20, 1);
+        let err = train(None, model_config, &[flat], &config, None, &mut |_| {}).unwrap_err();
+        assert!(matches!(err, TrainError::NoBodies(_)), "{err}");
+        assert!(err.to_string().starts_with("motion file: no 3-D body"), "{err}");
+    }
+
+    #[test]
+    fn the_3d_limb_term_covers_three_coordinates() {
+        let device = training_device();
+        let n = 2;
+        // One value per joint coordinate; the limb vectors differ only in z.
+        let target: Vec<f32> = (0..n * 24).map(|i| (i % 3 == 2) as u8 as f32 * (i / 3) as f32).collect();
+        let batch = StepBatch {
+            roll: Vec::new(),
+            metric: Vec::new(),
+            target: target.clone(),
+            coords: 3,
+            mask: vec![1.0; n * 24],
+            limb_mask: vec![1.0; n * LIMBS.len() * 3],
+            keep_state: vec![1.0; 1],
+            whole_chunk: vec![0.0; 1],
+            valid_frames: n,
+            frames: n,
+        };
+        let pred = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [n, 24]), &device);
+        let at_target = to_vec(loss(pred(target.clone()), &batch, true, [0.0, 0.0], &device).0)[0];
+        assert!(at_target.abs() < 1e-6);
+        // Every z moved by 1: 8 joints x 1 per frame, limbs unchanged.
+        let shifted: Vec<f32> = target
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + (i % 3 == 2) as u8 as f32)
+            .collect();
+        let l = to_vec(loss(pred(shifted), &batch, true, [0.0, 0.0], &device).0)[0];
+        assert!((l - 8.0).abs() < 1e-4, "{l}");
+    }
+
+    #[test]
     fn the_motion_term_asks_for_the_targets_spread_and_speed() {
         let device = training_device();
         let (chunks, t_len) = (2, 8);
@@ -782,6 +878,7 @@ mod tests {
             roll: Vec::new(),
             metric: Vec::new(),
             target: target.clone(),
+            coords: 2,
             mask: vec![1.0; n * POSE_VALUES],
             limb_mask: vec![1.0; n * LIMBS.len() * 2],
             keep_state: vec![1.0; chunks],

@@ -26,7 +26,7 @@ mod offline;
 mod stream;
 mod weights;
 
-pub use offline::{generate_raw, generate_raw_threads};
+pub use offline::{generate_raw, generate_raw_threads, generate_values, generate_values_threads};
 pub use stream::FastStream;
 pub use weights::FastNet;
 

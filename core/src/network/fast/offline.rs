@@ -15,7 +15,7 @@ use super::kernels::{leaky_relu, lstm_update, matmul, matmul_dot, MatRef};
 use super::weights::{FastNet, LstmWeights, CONV1_COLS, CONV1_ROWS, KERNEL, METRIC_POOLED_COLS};
 use crate::input::frames::FrameInput;
 use crate::input::window::{MetricMode, PAST_FRAMES, WINDOW_FRAMES};
-use crate::skeleton::{Pose, POSE_VALUES};
+use crate::skeleton::Pose;
 
 /// Output frames per feature chunk: the 59-frame halo costs about 10 % at this size, and a
 /// chunk's buffers (a few MB) stay near the cache.
@@ -303,7 +303,8 @@ impl LstmRun {
 
 /// The network's raw output for frames `range` of a piece on one thread, with the semantics of
 /// `generate::run_model`: the LSTM starts from zero at `range.start`, windows are zero-padded
-/// outside the piece, a two-channel model gets the left-hand hint. Normalized coordinates.
+/// outside the piece, a two-channel model gets the left-hand hint. Normalized coordinates of a
+/// 2-D head; a 3-D head's output is [`generate_values`].
 pub fn generate_raw(
     net: &FastNet,
     frames: &[FrameInput],
@@ -322,6 +323,31 @@ pub fn generate_raw_threads(
     mode: MetricMode,
     threads: usize,
 ) -> Vec<Pose> {
+    generate_values_threads(net, frames, range, mode, threads)
+        .chunks_exact(net.outputs)
+        .map(Pose::from_interleaved)
+        .collect()
+}
+
+/// The network's output values for frames `range`, [`FastNet::output_values`] per frame in
+/// frame order, for any head (as [`generate_raw`] on one thread).
+pub fn generate_values(
+    net: &FastNet,
+    frames: &[FrameInput],
+    range: Range<usize>,
+    mode: MetricMode,
+) -> Vec<f32> {
+    generate_values_threads(net, frames, range, mode, 1)
+}
+
+/// [`generate_values`] with the convolutional part on `threads` threads.
+pub fn generate_values_threads(
+    net: &FastNet,
+    frames: &[FrameInput],
+    range: Range<usize>,
+    mode: MetricMode,
+    threads: usize,
+) -> Vec<f32> {
     let src = Source {
         frames,
         hand_hint: net.geo.used_channels > 1,
@@ -347,7 +373,8 @@ pub fn generate_raw_threads(
             .expect("each chunk is computed once");
         true
     };
-    let mut poses = Vec::with_capacity(range.len());
+    let outputs = net.outputs;
+    let mut values = Vec::with_capacity(range.len() * outputs);
     std::thread::scope(|scope| {
         for _ in 1..threads.min(chunks.len()) {
             scope.spawn(|| {
@@ -370,28 +397,28 @@ pub fn generate_raw_threads(
             let n = chunk.len();
             lstm1.run(&net.lstm1, features, n);
             lstm2.run(&net.lstm2, &lstm1.output, n);
-            out.resize(n * POSE_VALUES, 0.0);
-            for row in out.chunks_exact_mut(POSE_VALUES) {
+            out.resize(n * outputs, 0.0);
+            for row in out.chunks_exact_mut(outputs) {
                 row.copy_from_slice(&net.out_b);
             }
-            let w_out = MatRef::new(&net.out_w, 0, net.geo.lstm2, POSE_VALUES, 1, net.geo.lstm2);
+            let w_out = MatRef::new(&net.out_w, 0, net.geo.lstm2, outputs, 1, net.geo.lstm2);
             matmul(
                 &mut out,
-                POSE_VALUES,
+                outputs,
                 MatRef::row_major(&lstm2.output, n, net.geo.lstm2),
                 w_out,
                 true,
             );
-            poses.extend(out.chunks_exact(POSE_VALUES).map(Pose::from_interleaved));
+            values.extend_from_slice(&out);
         }
     });
-    poses
+    values
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::generate::{run_model_burn, GenerateOptions};
+    use crate::generate::{run_model_burn_values, GenerateOptions};
     use crate::input::window::{piece_window_channels, METRIC_LEN, ROLL_LEN};
     use crate::network::file::PianistModel;
     use crate::network::model::{default_device, metric_tensor, roll_tensor, to_vec, ModelConfig};
@@ -446,7 +473,8 @@ mod tests {
         let net = FastNet::from_model(&model).unwrap();
         let piece = random_piece(frames, 11);
         for range in ranges {
-            let got = flat(&generate_raw(&net, &piece, range.clone(), mode));
+            let got = generate_values(&net, &piece, range.clone(), mode);
+            assert_eq!(got.len(), range.len() * config.output.values());
             let diff = max_abs_diff(&got, &window_path(&model, &piece, range.clone(), mode));
             assert!(
                 diff < 1e-5,
@@ -459,7 +487,7 @@ mod tests {
                 };
                 let diff = max_abs_diff(
                     &got,
-                    &flat(&run_model_burn(&model, &piece, range.clone(), &options)),
+                    &run_model_burn_values(&model, &piece, range.clone(), &options),
                 );
                 assert!(
                     diff < 1e-5,
@@ -501,6 +529,12 @@ mod tests {
             ..Default::default()
         };
         assert_equals_burn(partial, 64, &[0..64, 3..50], MetricMode::Off, true);
+        // The 3-D head: 24 values per frame.
+        let body3d = ModelConfig {
+            output: crate::network::model::OutputSpace::Body3d,
+            ..Default::default()
+        };
+        assert_equals_burn(body3d, 70, &[0..70, 20..50], MetricMode::On, true);
     }
 
     #[test]

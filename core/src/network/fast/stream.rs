@@ -22,7 +22,7 @@ use super::kernels::{leaky_relu, lstm_update, matmul, matmul_dot, MatRef};
 use super::weights::{FastNet, LstmWeights, CONV1_COLS, CONV1_ROWS, KERNEL, METRIC_POOLED_COLS};
 use crate::input::frames::FrameInput;
 use crate::input::window::{MetricMode, PAST_FRAMES, WINDOW_FRAMES};
-use crate::skeleton::POSE_VALUES;
+use crate::network::model::MAX_OUTPUT_VALUES;
 
 /// Slots of every column ring; more than the 60 frames a window spans, so the columns of one
 /// window never share a slot.
@@ -515,6 +515,9 @@ pub struct FastStream {
     filled: usize,
     lstm1: LstmState,
     lstm2: LstmState,
+    /// The last step's output; its first [`FastNet::output_values`] values are the output
+    /// (a fixed array, so a step allocates nothing whatever the head).
+    out: [f32; MAX_OUTPUT_VALUES],
 }
 
 impl FastStream {
@@ -534,6 +537,7 @@ impl FastStream {
             hand_hint,
             newest: -1,
             filled: 0,
+            out: [0.0; MAX_OUTPUT_VALUES],
         };
         stream.reset();
         stream
@@ -563,13 +567,14 @@ impl FastStream {
     }
 
     /// Runs the network on the window whose newest column is the newest frame (as
-    /// `FrameRing::window` + `PianistNet::step`): interleaved normalized `x, y` of 8 joints.
-    pub fn step(&mut self, mode: MetricMode) -> [f32; POSE_VALUES] {
+    /// `FrameRing::window` + `PianistNet::step`): interleaved normalized `x, y` of 8 joints,
+    /// or `x, y, z` for a 3-D head.
+    pub fn step(&mut self, mode: MetricMode) -> &[f32] {
         self.run_window(self.newest, mode)
     }
 
     /// [`FastStream::push_frame`] then [`FastStream::step`].
-    pub fn push(&mut self, frame: &FrameInput, mode: MetricMode) -> [f32; POSE_VALUES] {
+    pub fn push(&mut self, frame: &FrameInput, mode: MetricMode) -> &[f32] {
         self.push_frame(frame);
         self.step(mode)
     }
@@ -583,7 +588,7 @@ impl FastStream {
         future: &[FrameInput],
         lead: usize,
         mode: MetricMode,
-    ) -> [f32; POSE_VALUES] {
+    ) -> &[f32] {
         let played_columns = PAST_FRAMES.saturating_sub(lead);
         let newest_column = self.newest + (WINDOW_FRAMES - 1 - played_columns) as i64;
         for index in self.newest + 1..=newest_column {
@@ -595,7 +600,7 @@ impl FastStream {
         self.run_window(newest_column, mode)
     }
 
-    fn run_window(&mut self, newest_column: i64, mode: MetricMode) -> [f32; POSE_VALUES] {
+    fn run_window(&mut self, newest_column: i64, mode: MetricMode) -> &[f32] {
         let net = &*self.net;
         let g = &net.geo;
         let c = &mut self.columns;
@@ -624,16 +629,16 @@ impl FastStream {
         );
         x2.copy_from_slice(h1_src);
         self.lstm2.step(&net.lstm2);
-        let mut out = [0.0; POSE_VALUES];
+        let out = &mut self.out[..net.outputs];
         out.copy_from_slice(&net.out_b);
         matmul(
-            &mut out,
+            out,
             1,
-            MatRef::row_major(&net.out_w, POSE_VALUES, g.lstm2),
+            MatRef::row_major(&net.out_w, net.outputs, g.lstm2),
             MatRef::column(self.lstm2.hidden(&net.lstm2)),
             true,
         );
-        out
+        &self.out[..net.outputs]
     }
 }
 
@@ -698,7 +703,8 @@ mod tests {
             ring.push(frame);
             ring.window(mode, &mut burn.roll, &mut burn.metric);
             let expected = burn.step();
-            let got = fast.push(frame, mode);
+            let got = fast.push(frame, mode).to_vec();
+            assert_eq!(got.len(), config.output.values());
             assert_eq!(fast.filled(), ring.filled());
             let diff = max_abs_diff(&got, &expected);
             assert!(diff < 1e-5, "{config:?}: frame {i}: max abs diff {diff}");
@@ -710,6 +716,18 @@ mod tests {
     #[test]
     fn live_steps_equal_burn_default() {
         assert_live_equals_burn(ModelConfig::default(), 100, MetricMode::On);
+    }
+
+    #[test]
+    fn live_steps_equal_burn_with_a_3d_head() {
+        assert_live_equals_burn(
+            ModelConfig {
+                output: crate::network::model::OutputSpace::Body3d,
+                ..Default::default()
+            },
+            80,
+            MetricMode::On,
+        );
     }
 
     #[test]
@@ -798,7 +816,7 @@ mod tests {
                     &mut burn.metric,
                 );
                 let expected = burn.step();
-                let got = fast.step_ahead(&future, lead, MetricMode::On);
+                let got = fast.step_ahead(&future, lead, MetricMode::On).to_vec();
                 let diff = max_abs_diff(&got, &expected);
                 assert!(diff < 1e-5, "frame {i} lead {lead}: max abs diff {diff}");
             }
@@ -820,6 +838,10 @@ mod tests {
                 pool2: [3, 2],
                 roll_channels: 2,
                 metric_branch: false,
+                ..Default::default()
+            },
+            ModelConfig {
+                output: crate::network::model::OutputSpace::Body3d,
                 ..Default::default()
             },
         ] {

@@ -10,7 +10,6 @@ use crate::input::window::{METRIC_ROWS, PITCHES, WINDOW_FRAMES};
 use crate::network::file::PianistModel;
 use crate::network::model::{ModelConfig, PianistNet};
 use crate::network::weights::{conv, linear, standard_lstm_forget_gate, values};
-use crate::skeleton::POSE_VALUES;
 
 /// Width and height of the piano-roll convolution kernels (pitch x time).
 pub(crate) const KERNEL: usize = 5;
@@ -232,9 +231,11 @@ pub struct FastNet {
     pub(crate) lstm1: LstmWeights,
     /// Second LSTM.
     pub(crate) lstm2: LstmWeights,
-    /// Output layer, `[16][lstm2]` row-major.
+    /// Values per frame of the output layer: 16, or 24 for a 3-D head ([`ModelConfig::output`]).
+    pub(crate) outputs: usize,
+    /// Output layer, `[outputs][lstm2]` row-major.
     pub(crate) out_w: Vec<f32>,
-    /// Output bias, `[16]`.
+    /// Output bias, `[outputs]`.
     pub(crate) out_b: Vec<f32>,
 }
 
@@ -464,7 +465,8 @@ impl FastNet {
 
         let lstm1 = lstm(&net.lstm1, "lstm1", geo.lstm_input, geo.lstm1)?;
         let lstm2 = lstm(&net.lstm2, "lstm2", geo.lstm1, geo.lstm2)?;
-        let (wo, out_b) = linear(&net.out, "out", geo.lstm2, POSE_VALUES)?;
+        let outputs = config.output.values();
+        let (wo, out_b) = linear(&net.out, "out", geo.lstm2, outputs)?;
         Ok(FastNet {
             config: config.clone(),
             slope: net.activation.negative_slope as f32,
@@ -477,7 +479,8 @@ impl FastNet {
             metric,
             lstm1,
             lstm2,
-            out_w: transposed(&wo, geo.lstm2, POSE_VALUES),
+            outputs,
+            out_w: transposed(&wo, geo.lstm2, outputs),
             out_b,
             geo,
         })
@@ -486,6 +489,11 @@ impl FastNet {
     /// The configuration of the network the weights came from.
     pub fn config(&self) -> &ModelConfig {
         &self.config
+    }
+
+    /// Values per frame the network outputs (16, or 24 for a 3-D head).
+    pub fn output_values(&self) -> usize {
+        self.outputs
     }
 }
 
