@@ -38,7 +38,7 @@ fn streaming(c: &mut Criterion) {
     group.bench_function("live_step", |b| {
         b.iter(|| {
             i = (i + 1) % frames.len();
-            black_box(stream.push(&frames[i], MetricMode::On))
+            black_box(stream.push(&frames[i], MetricMode::On)[0])
         })
     });
     let mut stream = FastStream::new(net);
@@ -47,7 +47,7 @@ fn streaming(c: &mut Criterion) {
         b.iter(|| {
             i = (i + 1) % (frames.len() - 32);
             stream.push_frame(&frames[i]);
-            black_box(stream.step_ahead(&frames[i + 1..i + 32], 2, MetricMode::On))
+            black_box(stream.step_ahead(&frames[i + 1..i + 32], 2, MetricMode::On)[0])
         })
     });
     group.finish();

@@ -396,7 +396,12 @@ mod tests {
             .map(|out| out.normalized)
             .collect();
         assert_eq!(live.len(), 70 - 29);
-        assert_poses_close(&live, &offline[..70 - 29], 1e-4, "live vs offline, 3-D head");
+        assert_poses_close(
+            &live,
+            &offline[..70 - 29],
+            1e-4,
+            "live vs offline, 3-D head",
+        );
     }
 
     #[test]

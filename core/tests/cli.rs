@@ -150,7 +150,13 @@ fn generate_writes_bvh_and_glb_for_the_model_and_the_performer() {
                 s(out),
             ]);
             let stderr = String::from_utf8_lossy(&run.stderr);
-            assert!(stderr.contains("lifted to 3-D"), "{stderr}");
+            // The model generator's default for 3-D outputs is the embedded 3-D model; the
+            // performer's skeleton is lifted.
+            let path = match generator {
+                "model" => "3-D model embedded-3d",
+                _ => "lifted to 3-D",
+            };
+            assert!(stderr.contains(path), "{stderr}");
         }
 
         let text = std::fs::read_to_string(&bvh).unwrap();
@@ -192,14 +198,33 @@ fn generate_writes_bvh_and_glb_for_the_model_and_the_performer() {
         }
     }
 
-    // --body3d: every frame of the motion JSON carries the lifted body, bones at the lift
-    // body's lengths.
+    // --body3d: every frame of the motion JSON carries the body, bones at the lift body's
+    // lengths: the 3-D model's fitted body by default, the 2-D model's lifted on request.
     let json = dir.path().join("body.json");
-    pianist_ok(&["generate", s(&midi), "--body3d", "--out", s(&json)]);
-    let clip = read_motion_json(&json).unwrap();
-    assert_eq!(clip.frames.len(), frames);
+    let run = pianist_ok(&["generate", s(&midi), "--body3d", "--out", s(&json)]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("body from the 3-D model embedded-3d"),
+        "{stderr}"
+    );
+    let mut clips = vec![read_motion_json(&json).unwrap()];
+    let run = pianist_ok(&[
+        "generate",
+        s(&midi),
+        "--body3d",
+        "--model",
+        "embedded-2d",
+        "--out",
+        s(&json),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("2-D model embedded-2d lifted to 3-D"),
+        "{stderr}"
+    );
+    clips.push(read_motion_json(&json).unwrap());
     let body = pianist_core::body::lift::LiftBody::rest();
-    for frame in &clip.frames {
+    for frame in clips.iter().flat_map(|c| &c.frames) {
         let joints = frame.body_m.expect("a 3-D body in every frame").joints_m;
         for (j, parent) in pianist_core::body::PARENT3.iter().enumerate() {
             let Some(parent) = *parent else { continue };
@@ -210,10 +235,54 @@ fn generate_writes_bvh_and_glb_for_the_model_and_the_performer() {
             assert!((f64::from(length) - body.bone_length_m(j)).abs() < 1e-3);
         }
     }
+    assert!(clips.iter().all(|c| c.frames.len() == frames));
 
     let bad = dir.path().join("out.fbx");
     let run = pianist(&["generate", s(&midi), "--out", s(&bad)]);
     assert_clean_failure(&run, "out.fbx", &bad);
+}
+
+/// `generate X.mid --out X.bvh` without `--model` runs the embedded 3-D model and says so; its
+/// 2-D output is the fitted body's projection, which the BVH's bodies reproduce; a 2-D model
+/// (`--model embedded-2d`) still goes through the lift.
+#[test]
+fn generate_bvh_uses_the_embedded_3d_model_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let midi = example_midi(dir.path(), 4.0);
+    let bvh = dir.path().join("x.bvh");
+    let run = pianist_ok(&["generate", s(&midi), "--out", s(&bvh)]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("3-D model embedded-3d, its joints fitted to the body's bones"),
+        "{stderr}"
+    );
+    let text = std::fs::read_to_string(&bvh).unwrap();
+    assert!(text.contains("MOTION\n"));
+    let run = pianist_ok(&[
+        "generate",
+        s(&midi),
+        "--model",
+        "embedded-2d",
+        "--out",
+        s(&bvh),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("2-D model embedded-2d lifted to 3-D"),
+        "{stderr}"
+    );
+    // --compat-2019 reproduces the authors' 2-D script: it refuses a 3-D model.
+    let out = dir.path().join("compat.json");
+    let run = pianist(&[
+        "generate",
+        s(&midi),
+        "--compat-2019",
+        "--model",
+        "embedded-3d",
+        "--out",
+        s(&out),
+    ]);
+    assert_clean_failure(&run, "--compat-2019", &out);
 }
 
 /// `--compat-2019` on format-1 and multi-track files writes the authors' frame count (one row
@@ -453,6 +522,36 @@ fn bad_inputs_give_one_clear_line_and_no_output() {
         s(&model),
     ]);
     assert_clean_failure(&out, "no valid joints", &model);
+
+    // The output space: a bad name is a usage error listing the good ones; motion files are
+    // 2-D, so a 3-D model cannot learn from them.
+    let out = pianist(&[
+        "train",
+        "--output",
+        "body4d",
+        "--synthetic",
+        "1",
+        "--out",
+        s(&model),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("invalid value 'body4d' for '--output <OUTPUT>'")
+            && stderr.contains("[possible values: image2d, body3d]"),
+        "{stderr}"
+    );
+    assert!(!model.exists());
+    let out = pianist(&[
+        "train",
+        "--output",
+        "body3d",
+        "--recording",
+        &spec,
+        "--out",
+        s(&model),
+    ]);
+    assert_clean_failure(&out, "--recording reads 2-D motion", &model);
 
     // An existing output survives a failed run.
     std::fs::write(&out_file, "old").unwrap();

@@ -9,8 +9,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use pianist_core::body::lift::lift_sequence;
 use pianist_core::body::fit::project_body;
+use pianist_core::body::lift::lift_sequence;
 use pianist_core::generate::{generate, generate_bodies, GenerateOptions};
 use pianist_core::input::frames::Framing;
 use pianist_core::input::metric::Meter;
@@ -24,8 +24,8 @@ use pianist_core::network::model::{default_device, ModelConfig, OutputSpace};
 use pianist_core::skeleton::{CoordFrame, Pose};
 use pianist_core::synthesis::procedural::{perform, Style};
 use pianist_core::training::dataset::{
-    image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose, model_mae,
-    model_body_error_mm, procedural_recording, read_motion_for, recording_from_motion,
+    image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose,
+    model_body_error_mm, model_mae, procedural_recording, read_motion_for, recording_from_motion,
     style_presets, synthetic_piece, synthetic_recordings,
 };
 use pianist_core::training::train::{
@@ -968,7 +968,8 @@ fn run_eval_3d(model: &PianistModel, data: &DataArgs) -> Result<()> {
     println!("|---|---|---|---|");
     let (mut sums, mut frames) = ([0.0f64; 3], 0usize);
     for ((rec, e), l) in recordings.iter().zip(&errors).zip(&lifted) {
-        let statue = mean_joint_error_mm(&vec![mean_body(&rec.bodies); rec.bodies.len()], &rec.bodies);
+        let statue =
+            mean_joint_error_mm(&vec![mean_body(&rec.bodies); rec.bodies.len()], &rec.bodies);
         println!("| {} | {e:.1} | {statue:.1} | {l:.1} |", rec.name);
         // Frame-weighted, as scripts/heldout3d.py.
         let n = rec.frames.len();

@@ -176,7 +176,9 @@ mod tests {
         let rest = skeleton_joints(&LiftBody::rest().rest);
         let mut s = 7u64;
         let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
         };
         for _ in 0..200 {

@@ -25,11 +25,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::body::fit::body_values;
+use crate::body::Pose3;
 use crate::input::frames::FrameInput;
 use crate::input::window::{piece_strip, strip_columns, MetricMode, METRIC_ROWS, PITCHES};
 use crate::network::file::{ModelError, PianistModel};
-use crate::body::fit::body_values;
-use crate::body::Pose3;
 use crate::network::model::{
     default_device, to_vec, training_device, ModelConfig, NetState, OutputSpace, PianistNet,
 };
@@ -422,7 +422,8 @@ fn limbs(poses: Tensor<2>, coords: usize) -> Tensor<2> {
     let parts: Vec<Tensor<2>> = LIMBS
         .iter()
         .map(|&(a, c)| {
-            poses.clone().narrow(1, coords * c, coords) - poses.clone().narrow(1, coords * a, coords)
+            poses.clone().narrow(1, coords * c, coords)
+                - poses.clone().narrow(1, coords * a, coords)
         })
         .collect();
     Tensor::cat(parts, 1)
@@ -590,8 +591,14 @@ pub fn train(
         let mut state: Option<NetState> = None;
         for step in 0..steps {
             let chunks: Vec<Option<ChunkRef>> = streams.iter().map(|s| s[step]).collect();
-            let batch =
-                build_step(recordings, &chunks, config.chunk_frames, mode, channels, output);
+            let batch = build_step(
+                recordings,
+                &chunks,
+                config.chunk_frames,
+                mode,
+                channels,
+                output,
+            );
             let b = chunks.len();
             let n = b * config.chunk_frames;
             let keep: Tensor<2> =
@@ -810,8 +817,15 @@ mod tests {
             learning_rate: 3e-3,
             ..Default::default()
         };
-        let (model, history) =
-            train(None, model_config.clone(), &recs, &config, None, &mut |_| {}).unwrap();
+        let (model, history) = train(
+            None,
+            model_config.clone(),
+            &recs,
+            &config,
+            None,
+            &mut |_| {},
+        )
+        .unwrap();
         assert_eq!(model.header.config.output, OutputSpace::Body3d);
         assert_eq!(model.net.output_values(), 24);
         assert!(
@@ -825,7 +839,10 @@ mod tests {
         let flat = toy_recording("motion file", 20, 1);
         let err = train(None, model_config, &[flat], &config, None, &mut |_| {}).unwrap_err();
         assert!(matches!(err, TrainError::NoBodies(_)), "{err}");
-        assert!(err.to_string().starts_with("motion file: no 3-D body"), "{err}");
+        assert!(
+            err.to_string().starts_with("motion file: no 3-D body"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -833,7 +850,9 @@ mod tests {
         let device = training_device();
         let n = 2;
         // One value per joint coordinate; the limb vectors differ only in z.
-        let target: Vec<f32> = (0..n * 24).map(|i| (i % 3 == 2) as u8 as f32 * (i / 3) as f32).collect();
+        let target: Vec<f32> = (0..n * 24)
+            .map(|i| (i % 3 == 2) as u8 as f32 * (i / 3) as f32)
+            .collect();
         let batch = StepBatch {
             roll: Vec::new(),
             metric: Vec::new(),

@@ -583,12 +583,7 @@ impl FastStream {
     /// the newest taken from `future` (`future[0]` is the next frame, zero padding beyond it):
     /// the anticipation path, as `FrameRing::window_ahead` + `PianistNet::step`. The future
     /// may differ from what is later pushed; cached columns that read it are then recomputed.
-    pub fn step_ahead(
-        &mut self,
-        future: &[FrameInput],
-        lead: usize,
-        mode: MetricMode,
-    ) -> &[f32] {
+    pub fn step_ahead(&mut self, future: &[FrameInput], lead: usize, mode: MetricMode) -> &[f32] {
         let played_columns = PAST_FRAMES.saturating_sub(lead);
         let newest_column = self.newest + (WINDOW_FRAMES - 1 - played_columns) as i64;
         for index in self.newest + 1..=newest_column {
