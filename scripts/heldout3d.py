@@ -1,10 +1,13 @@
 """3-D error of a model against the procedural performer's own 3-D body on MIDI it never saw.
 
-The model's skeleton is lifted to the seated body (`pianist generate --body3d`); the performer
-(calm, seed 1) makes its body directly. Prints the mean joint distance in mm over all frames,
-and the same for the performer's own mean 3-D pose per file (a statue), per joint too.
+`pianist generate --body3d` gives the model's body: a 2-D model's skeleton lifted to the
+seated body, a 3-D model's own fitted body; `embedded` there is the embedded 3-D model, so
+pass `embedded-2d` for the embedded 2-D model lifted (the README's 41.1 mm) and `embedded-3d`
+(or `embedded`) for the 3-D model. The performer (calm, seed 1) makes its body directly.
+Prints the mean joint distance in mm over all frames, and the same for the performer's own
+mean 3-D pose per file (a statue), per joint too.
 
-    python3 scripts/heldout3d.py target/release/pianist embedded \
+    python3 scripts/heldout3d.py target/release/pianist embedded-2d \
         $(find ../shared/data/asap -name '*.mid' ! -name midi_score.mid | sort | awk 'NR%10==1')
 
 Needs numpy.

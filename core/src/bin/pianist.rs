@@ -201,8 +201,10 @@ enum Command {
     },
     /// Train a model on recordings (MIDI + motion) and/or synthetic procedural data.
     Train(TrainArgs),
-    /// Mean absolute error of a model on recordings, against the mean-pose baseline; with
-    /// --lopo, leave-one-piece-out training and testing like the paper.
+    /// Mean absolute error of a model on recordings, against the mean-pose baseline (a 3-D
+    /// model: mean 3-D joint error in mm against the performer's bodies, beside the statue
+    /// and the embedded 2-D model lifted); with --lopo, leave-one-piece-out training and
+    /// testing like the paper.
     Eval(EvalArgs),
     /// Judge a generator: two generators (models, the procedural performer, motion files) on
     /// the same MIDI files, A measured against the reference B in one camera's pixels.

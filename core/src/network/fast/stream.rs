@@ -779,7 +779,7 @@ mod tests {
         for (i, frame) in random_piece(60, 8).iter().enumerate() {
             ring.push(frame);
             ring.window(MetricMode::On, &mut burn.roll, &mut burn.metric);
-            let diff = max_abs_diff(&fast.push(frame, MetricMode::On), &burn.step());
+            let diff = max_abs_diff(fast.push(frame, MetricMode::On), &burn.step());
             assert!(diff < 1e-5, "frame {i}: {diff}");
         }
     }
@@ -818,7 +818,7 @@ mod tests {
             if i % 9 == 4 {
                 // Live windows in between read the played frames only.
                 ring.window(MetricMode::On, &mut burn.roll, &mut burn.metric);
-                let diff = max_abs_diff(&fast.step(MetricMode::On), &burn.step());
+                let diff = max_abs_diff(fast.step(MetricMode::On), &burn.step());
                 assert!(diff < 1e-5, "live frame {i}: {diff}");
             }
         }
