@@ -7,6 +7,11 @@
 //! | Chainer's float32 order | [`chainer_order`] | offline `--compat-2019` and per-window BatchNorm, models without the metric branch | burn to 1e-5; the authors' published outputs (`tests/tests/chainer_reference.rs`) |
 //! | burn | [`model`] | training; every model the others refuse (offline: a metric branch with `--compat-2019` or per-window BatchNorm; live: per-window BatchNorm) | the reference of the other two |
 //!
+//! Every evaluator but Chainer's order runs both heads ([`model::OutputSpace`]): the paper's
+//! 2-D skeleton (16 values per frame) and the 3-D body (24); Chainer's order covers the
+//! authors' 2-D network only, so a 3-D model with `--compat-2019` or per-window BatchNorm runs
+//! on burn.
+//!
 //! Each evaluator refuses a model with its own error ([`fast::FastError`],
 //! [`chainer_order::ChainerOrderError`]); reading burn's weights into plain buffers, which
 //! both do, fails with [`weights::WeightError`]. Model files are [`file`], the import of the
