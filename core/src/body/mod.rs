@@ -9,6 +9,7 @@
 //! faces `-z`). The origin is on the floor under middle C's front edge.
 
 pub mod arm;
+pub mod fit;
 pub mod keyboard;
 pub mod lift;
 pub mod rig;
