@@ -151,10 +151,10 @@ fn generate_writes_bvh_and_glb_for_the_model_and_the_performer() {
             ]);
             let stderr = String::from_utf8_lossy(&run.stderr);
             // The model generator's default for 3-D outputs is the embedded 3-D model; the
-            // performer's skeleton is lifted.
+            // performer writes its own 3-D body.
             let path = match generator {
                 "model" => "3-D model embedded-3d",
-                _ => "lifted to 3-D",
+                _ => "the performer's own 3-D body",
             };
             assert!(stderr.contains(path), "{stderr}");
         }
@@ -203,10 +203,7 @@ fn generate_writes_bvh_and_glb_for_the_model_and_the_performer() {
     let json = dir.path().join("body.json");
     let run = pianist_ok(&["generate", s(&midi), "--body3d", "--out", s(&json)]);
     let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(
-        stderr.contains("body from the 3-D model embedded-3d"),
-        "{stderr}"
-    );
+    assert!(stderr.contains("body: 3-D model embedded-3d"), "{stderr}");
     let mut clips = vec![read_motion_json(&json).unwrap()];
     let run = pianist_ok(&[
         "generate",

@@ -22,7 +22,7 @@ use pianist_core::io::motion::{write_motion, MotionFormat};
 use pianist_core::network::file::PianistModel;
 use pianist_core::network::model::{default_device, ModelConfig, OutputSpace};
 use pianist_core::skeleton::{CoordFrame, Pose};
-use pianist_core::synthesis::procedural::{perform, Style};
+use pianist_core::synthesis::procedural::{perform_bodies, Style};
 use pianist_core::training::dataset::{
     image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose,
     model_body_error_mm, model_mae, procedural_recording, read_motion_for, recording_from_motion,
@@ -491,7 +491,10 @@ fn run(cli: Cli) -> Result<()> {
                             .iter()
                             .map(|b| plane.to_normalized(&project_body(b)))
                             .collect();
-                        own_bodies = Some(bodies);
+                        own_bodies = Some((
+                            bodies,
+                            format!("3-D model {spec}, its joints fitted to the body's bones"),
+                        ));
                         (poses, plane)
                     } else {
                         (generate(&model, &piece.frames, &gen), plane)
@@ -499,13 +502,19 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 GeneratorKind::Procedural => {
                     let plane = pianist_core::skeleton::ImagePlane::default();
-                    let px = perform(
+                    let (px, bodies): (Vec<Pose>, Vec<_>) = perform_bodies(
                         &piece.performance.notes,
                         &piece.beats,
                         piece.frames.len(),
                         &style.style(),
                         seed,
-                    );
+                    )
+                    .into_iter()
+                    .unzip();
+                    own_bodies = Some((
+                        bodies,
+                        "the performer's own 3-D body (hands on the 3-D keyboard)".to_owned(),
+                    ));
                     (px.iter().map(|p| plane.to_normalized(p)).collect(), plane)
                 }
             };
@@ -524,18 +533,14 @@ fn run(cli: Cli) -> Result<()> {
             };
             if let Some(avatar) = avatar {
                 let exported = Instant::now();
-                let how = if let Some(bodies) = &own_bodies {
+                let how = if let Some((bodies, source)) = &own_bodies {
                     write_avatar_bodies(&out, avatar, bodies)?;
-                    format!("3-D model {spec}, its joints fitted to the body's bones")
+                    source.clone()
                 } else {
                     let report = write_avatar_from_2d(&out, avatar, &pixels(&poses))?;
-                    let source = match generator {
-                        GeneratorKind::Model => format!("2-D model {spec} "),
-                        GeneratorKind::Procedural => String::new(),
-                    };
                     format!(
-                        "{source}lifted to 3-D (reprojection mean {:.2} px, max {:.1} px, {} joints \
-                         out of reach)",
+                        "2-D model {spec} lifted to 3-D (reprojection mean {:.2} px, max {:.1} px, \
+                         {} joints out of reach)",
                         report.mean_reprojection_px,
                         report.max_reprojection_px,
                         report.out_of_reach,
@@ -552,16 +557,10 @@ fn run(cli: Cli) -> Result<()> {
             }
             let (bodies, how) = match (body3d, own_bodies) {
                 (false, _) => (None, String::new()),
-                (true, Some(bodies)) => (
-                    Some(bodies),
-                    format!("; body from the 3-D model {spec}, fitted to the body's bones"),
-                ),
+                (true, Some((bodies, source))) => (Some(bodies), format!("; body: {source}")),
                 (true, None) => (
                     Some(lift_sequence(&pixels(&poses)).0),
-                    match generator {
-                        GeneratorKind::Model => format!("; body: 2-D model {spec} lifted to 3-D"),
-                        GeneratorKind::Procedural => "; body lifted to 3-D".to_owned(),
-                    },
+                    format!("; body: 2-D model {spec} lifted to 3-D"),
                 ),
             };
             let (frame, poses) = match coords {
