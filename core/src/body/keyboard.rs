@@ -141,6 +141,9 @@ mod tests {
         assert_eq!(keyboard_x_m(500.0), key_centre_x_m(127));
         assert_eq!(keyboard_x_m(-3.0), key_centre_x_m(0));
         assert_eq!(BLACK_KEY_MASK.count_ones(), 53);
-        assert!(BLACK_KEY_MASK & (1 << 61) != 0 && BLACK_KEY_MASK & (1 << 60) == 0);
+        for pitch in 0..128u8 {
+            assert_eq!((BLACK_KEY_MASK >> pitch) & 1 == 1, is_black(pitch), "{pitch}");
+        }
+        assert!(is_black(61) && !is_black(60) && is_black(106) && !is_black(108));
     }
 }
