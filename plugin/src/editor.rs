@@ -1,5 +1,6 @@
-//! The editor (egui): the skeleton as in the paper's figure, a rolling piano roll of the model's
-//! window with beat and bar lines, status, and the controls.
+//! The editor (egui): the skeleton as in the paper's figure (or, on request, the 3-D body over
+//! the keyboard from a camera the user drags round the player), a rolling piano roll of the
+//! model's window with beat and bar lines, status, and the controls.
 //!
 //! The editor only reads what the worker publishes ([`Shared`]); settings it changes land in
 //! the persisted params, which the worker polls. Nothing here touches the audio thread.
@@ -13,6 +14,9 @@ use nice_plug::context::gui::GuiContext;
 use nice_plug::prelude::*;
 use nice_plug_egui::widgets::ParamSlider;
 use nice_plug_egui::{Frame, NiceEguiApp};
+use pianist_core::body::keyboard::keyboard_outline_px;
+use pianist_core::body::lift::{lift_pose, LiftBody, LiftReport, PinholeCamera};
+use pianist_core::body::{JOINT3_NAMES, PARENT3};
 use pianist_core::skeleton::{joint, Pose, JOINT_COUNT, LIMBS};
 
 use crate::params::{read_setting, write_setting, Mode, PianistParams};
@@ -32,6 +36,9 @@ const LEFT_SIDE: Color32 = Color32::from_rgb(110, 170, 240);
 const PLAYED_NOTE: Color32 = Color32::from_rgb(120, 200, 140);
 const SCORE_NOTE: Color32 = Color32::from_rgb(200, 170, 90);
 const ERROR_TEXT: Color32 = Color32::from_rgb(240, 110, 100);
+const KEYBOARD: Color32 = Color32::from_rgb(140, 140, 150);
+/// How far a drag across the 3-D view turns its camera, radians per point.
+const ORBIT_RAD_PER_POINT: f64 = 0.01;
 
 /// Text fields being edited (committed to the persisted settings with Enter or a button).
 #[derive(Default)]
@@ -54,6 +61,10 @@ pub struct PianistEditor {
     gui: Option<GuiContext>,
     /// Text fields.
     fields: Fields,
+    /// Whether the picture is the 3-D body rather than the 2-D skeleton.
+    view3d: bool,
+    /// Where the 3-D view's camera is round the player ([`PinholeCamera::orbiting`]).
+    orbit_yaw_rad: f64,
 }
 
 impl PianistEditor {
@@ -64,6 +75,8 @@ impl PianistEditor {
             shared,
             gui: None,
             fields: Fields::default(),
+            view3d: false,
+            orbit_yaw_rad: PinholeCamera::RIGHT_FRONT_YAW_RAD,
         }
     }
 
@@ -102,7 +115,12 @@ impl NiceEguiApp for PianistEditor {
         let view = self.shared.view.load();
         ui.horizontal_top(|ui| {
             ui.vertical(|ui| {
-                draw_skeleton(ui, &view, Vec2::new(540.0, 360.0));
+                let size = Vec2::new(540.0, 360.0);
+                if self.view3d {
+                    draw_body3d(ui, &view, size, &mut self.orbit_yaw_rad);
+                } else {
+                    draw_skeleton(ui, &view, size);
+                }
                 draw_roll(ui, &view, Vec2::new(540.0, 220.0));
             });
             ui.separator();
@@ -127,6 +145,10 @@ impl PianistEditor {
     fn controls(&mut self, ui: &mut egui::Ui, setter: &ParamSetter) {
         let p = self.params.clone();
         ui.heading("Skeleton Pianist");
+        ui.checkbox(
+            &mut self.view3d,
+            "3-D view (drag it to turn round the player)",
+        );
         egui::Grid::new("params").num_columns(2).show(ui, |ui| {
             ui.label("Mode");
             ui.add(ParamSlider::for_param(&p.mode, setter));
@@ -402,6 +424,72 @@ fn draw_skeleton(ui: &mut egui::Ui, view: &EditorView, size: Vec2) {
         format!(
             "frame {}  {:.2} s  {beats}",
             view.frame_index, view.host_time_s
+        ),
+        FontId::monospace(12.0),
+        Color32::GRAY,
+    );
+}
+
+/// Draws the 3-D body over the keyboard from the orbit camera at `yaw_rad`, which a drag
+/// across the view turns: the pose lifted to the body as the `skeleton3d` OSC messages carry
+/// it.
+fn draw_body3d(ui: &mut egui::Ui, view: &EditorView, size: Vec2, yaw_rad: &mut f64) {
+    let (response, painter) = ui.allocate_painter(size, Sense::drag());
+    *yaw_rad += f64::from(response.drag_delta().x) * ORBIT_RAD_PER_POINT;
+    let rect = response.rect;
+    painter.rect_filled(rect, 4.0, BACKGROUND);
+    if !view.valid || !view.pose_px.is_finite() {
+        painter.text(
+            rect.center(),
+            Align2::CENTER_CENTER,
+            "waiting for frames…",
+            FontId::proportional(16.0),
+            Color32::GRAY,
+        );
+        return;
+    }
+    let body = lift_pose(
+        &PinholeCamera::authors(),
+        &LiftBody::rest(),
+        &view.pose_px,
+        &mut LiftReport::default(),
+    );
+    let camera = PinholeCamera::orbiting(*yaw_rad);
+    let [width_px, height_px] = [720.0f32, 480.0];
+    let scale = (rect.width() / width_px).min(rect.height() / height_px);
+    let origin = rect.center() - Vec2::new(width_px, height_px) * scale / 2.0;
+    let to_screen = |xy: [f32; 2]| Pos2::new(origin.x + xy[0] * scale, origin.y + xy[1] * scale);
+    let seen = |j: usize| camera.project_point_m(body.joints_m[j]).map(to_screen);
+    if let Some(corners) = keyboard_outline_px(&camera) {
+        let outline = corners.iter().map(|&c| to_screen(c)).collect();
+        painter.add(egui::Shape::closed_line(
+            outline,
+            Stroke::new(1.5, KEYBOARD),
+        ));
+    }
+    let side = |j: usize| match JOINT3_NAMES[j] {
+        name if name.starts_with("right_") => RIGHT_SIDE,
+        name if name.starts_with("left_") => LEFT_SIDE,
+        _ => BONE,
+    };
+    let width = 4.0 * scale.max(0.5);
+    for (j, parent) in PARENT3.iter().enumerate() {
+        if let (Some(a), Some(b)) = (parent.and_then(seen), seen(j)) {
+            painter.line_segment([a, b], Stroke::new(width, side(j)));
+        }
+    }
+    for j in 0..PARENT3.len() {
+        if let Some(p) = seen(j) {
+            painter.circle_filled(p, width * 0.8, Color32::WHITE);
+        }
+    }
+    painter.text(
+        rect.left_top() + Vec2::new(8.0, 6.0),
+        Align2::LEFT_TOP,
+        format!(
+            "frame {}  3-D body, camera at {:.0} deg",
+            view.frame_index,
+            yaw_rad.to_degrees().rem_euclid(360.0)
         ),
         FontId::monospace(12.0),
         Color32::GRAY,

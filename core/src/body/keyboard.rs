@@ -8,6 +8,10 @@
 //! gap between its two white neighbours; real black keys sit up to 3 mm off that, which no
 //! motion here can show.
 
+use glam::DVec3;
+
+use super::lift::PinholeCamera;
+
 /// Lowest key of an 88-key piano (A0).
 pub const LOWEST_PITCH: u8 = 21;
 /// Highest key of an 88-key piano (C8).
@@ -90,6 +94,24 @@ pub fn keyboard_x_range_m() -> [f64; 2] {
     ]
 }
 
+/// The keyboard top's four corners through `camera` (front bass, front treble, back treble,
+/// back bass), `None` when one is behind it.
+pub fn keyboard_outline_px(camera: &PinholeCamera) -> Option<[[f32; 2]; 4]> {
+    let [x0, x1] = keyboard_x_range_m();
+    let [front, back] = [0.0, -WHITE_KEY_LENGTH_M];
+    let corner = |x: f64, z: f64| {
+        camera
+            .project(DVec3::new(x, KEY_TOP_Y_M, z))
+            .map(|p| p.map(|v| v as f32))
+    };
+    Some([
+        corner(x0, front)?,
+        corner(x1, front)?,
+        corner(x1, back)?,
+        corner(x0, back)?,
+    ])
+}
+
 /// Bit mask of the black keys among the 128 MIDI pitches, in the layout of
 /// [`crate::input::frames::KeySet`].
 pub const BLACK_KEY_MASK: u128 = {
@@ -142,7 +164,11 @@ mod tests {
         assert_eq!(keyboard_x_m(-3.0), key_centre_x_m(0));
         assert_eq!(BLACK_KEY_MASK.count_ones(), 53);
         for pitch in 0..128u8 {
-            assert_eq!((BLACK_KEY_MASK >> pitch) & 1 == 1, is_black(pitch), "{pitch}");
+            assert_eq!(
+                (BLACK_KEY_MASK >> pitch) & 1 == 1,
+                is_black(pitch),
+                "{pitch}"
+            );
         }
         assert!(is_black(61) && !is_black(60) && is_black(106) && !is_black(108));
     }

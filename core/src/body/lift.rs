@@ -66,6 +66,22 @@ impl PinholeCamera {
         }
     }
 
+    /// Where [`PinholeCamera::orbiting`] is at the player's right front (the second camera of
+    /// the 3-D views): radians.
+    pub const RIGHT_FRONT_YAW_RAD: f64 = -0.683_709_3;
+
+    /// A camera on a circle round the seated player, 0.6 m above and 1.74 m across the floor
+    /// from the chest, looking at it with the authors' lens: `yaw_rad` 0 is at the player's
+    /// right (toward the treble), growing toward the player's back. The editor's turnable
+    /// 3-D view drags it round.
+    pub fn orbiting(yaw_rad: f64) -> Self {
+        const TARGET_M: DVec3 = DVec3::new(0.0, 0.9, 0.25);
+        const RADIUS_M: f64 = 1.7415;
+        const RISE_M: f64 = 0.6;
+        let offset = DVec3::new(RADIUS_M * yaw_rad.cos(), RISE_M, RADIUS_M * yaw_rad.sin());
+        Self::looking_at(TARGET_M + offset, TARGET_M, 553.66, [360.0, 240.0])
+    }
+
     /// A camera at `position_m` looking at `target_m`, image up toward the world's `y`.
     pub fn looking_at(
         position_m: DVec3,
@@ -95,6 +111,12 @@ impl PinholeCamera {
                 self.principal_px[1] - self.focal_px * c.y / -c.z,
             ]
         })
+    }
+
+    /// The pixel where a body joint at `p_m` (metres) appears, `None` behind the camera.
+    pub fn project_point_m(&self, p_m: [f32; 3]) -> Option<[f32; 2]> {
+        self.project(DVec3::from_array(p_m.map(f64::from)))
+            .map(|xy| xy.map(|v| v as f32))
     }
 
     /// The 2-D skeleton of `body`: its eight 2-D joints' pixels, `None` if one is behind the

@@ -3,22 +3,15 @@
 //! player's right front that shows what the 2-D view hides (how far the hands reach toward the
 //! fall-board, how the trunk leans). The keyboard's top is drawn under the body in both.
 
-use glam::DVec3;
-
 use super::Performer;
-use crate::body::keyboard::{keyboard_x_range_m, KEY_TOP_Y_M, WHITE_KEY_LENGTH_M};
+use crate::body::keyboard::keyboard_outline_px;
 use crate::body::lift::PinholeCamera;
 use crate::io::motion::{MotionClip, MotionFrame};
 use crate::skeleton::{CoordFrame, ImagePlane};
 
 /// The second camera: at the player's right front, above the keys, looking at the chest.
 pub fn right_front_camera() -> PinholeCamera {
-    PinholeCamera::looking_at(
-        DVec3::new(1.35, 1.5, -0.85),
-        DVec3::new(0.0, 0.9, 0.25),
-        553.66,
-        [360.0, 240.0],
-    )
+    PinholeCamera::orbiting(PinholeCamera::RIGHT_FRONT_YAW_RAD)
 }
 
 /// The two views of `clip`'s 3-D body as performers (labelled `"<label>: paper's camera"` and
@@ -47,30 +40,12 @@ pub fn body_views(label: &str, clip: &MotionClip) -> Option<[Performer; 2]> {
         Performer {
             label: format!("{label}: {name}"),
             clip: out,
-            keyboard_px: keyboard_outline(camera),
+            keyboard_px: keyboard_outline_px(camera),
         }
     };
     Some([
         view(&PinholeCamera::authors(), "paper's camera"),
         view(&right_front_camera(), "right front"),
-    ])
-}
-
-/// The keyboard top's four corners through `camera` (front bass, front treble, back treble,
-/// back bass).
-fn keyboard_outline(camera: &PinholeCamera) -> Option<[[f32; 2]; 4]> {
-    let [x0, x1] = keyboard_x_range_m();
-    let [front, back] = [0.0, -WHITE_KEY_LENGTH_M];
-    let corner = |x: f64, z: f64| {
-        camera
-            .project(DVec3::new(x, KEY_TOP_Y_M, z))
-            .map(|p| p.map(|v| v as f32))
-    };
-    Some([
-        corner(x0, front)?,
-        corner(x1, front)?,
-        corner(x1, back)?,
-        corner(x0, back)?,
     ])
 }
 
@@ -80,6 +55,7 @@ mod tests {
     use crate::body::lift::lift_sequence;
     use crate::skeleton::Pose;
     use crate::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
+    use glam::DVec3;
 
     #[test]
     fn the_paper_view_of_a_lifted_body_is_its_2d_skeleton_and_the_second_view_differs() {
@@ -135,5 +111,22 @@ mod tests {
                 .all(|v| v.is_finite()));
         }
         assert!(body_views("plain", &MotionClip::new(CoordFrame::Pixels, None)).is_none());
+    }
+
+    #[test]
+    fn orbit_cameras_see_the_body_from_every_side() {
+        let right = right_front_camera();
+        assert!((right.position_m - DVec3::new(1.35, 1.5, -0.85)).length() < 1e-3);
+        let rest = crate::body::lift::LiftBody::rest().rest;
+        for step in 0..12 {
+            let camera = PinholeCamera::orbiting(f64::from(step) * std::f64::consts::TAU / 12.0);
+            let pose = camera.project_pose(&rest).expect("in front of the camera");
+            for xy in pose.joints {
+                assert!(
+                    (0.0..720.0).contains(&xy[0]) && (0.0..480.0).contains(&xy[1]),
+                    "step {step}: {xy:?}"
+                );
+            }
+        }
     }
 }
