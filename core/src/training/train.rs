@@ -529,6 +529,7 @@ pub fn train(
     let device = training_device().autodiff();
     let mut history = Vec::new();
     let mut epochs_done = 0;
+    let asked_output = model_config.output;
     let mut model =
         start.unwrap_or_else(|| PianistModel::new_seeded(model_config, &device, config.seed));
     let resumed = match checkpoint_dir {
@@ -538,6 +539,17 @@ pub fn train(
             let state: CheckpointState =
                 serde_json::from_str(&text).map_err(|e| checkpoint_error(dir, e))?;
             model = PianistModel::load(&dir.join("model.safetensors"))?;
+            let (held, asked) = (model.header.config.output, asked_output);
+            if held != asked {
+                return Err(checkpoint_error(
+                    dir,
+                    format!(
+                        "holds a model with {} output, not {}; use another checkpoint directory",
+                        held.name(),
+                        asked.name()
+                    ),
+                ));
+            }
             epochs_done = state.epochs_done;
             history = state.history;
             true
@@ -973,6 +985,18 @@ mod tests {
             to_vec(m1.net.out.weight.val()),
         );
         assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
+        // The checkpoint holds a 2-D model: resuming it as a 3-D one is a clear error.
+        let body3d = ModelConfig {
+            output: OutputSpace::Body3d,
+            ..ModelConfig::default()
+        };
+        let err = train(None, body3d, &recs, &config, Some(dir.path()), &mut |_| {})
+            .expect_err("a 2-D checkpoint for a 3-D model");
+        assert!(
+            err.to_string()
+                .contains("holds a model with image2d output, not body3d"),
+            "{err}"
+        );
     }
 
     /// Every chunk of every recording once per epoch, in order within a stream, with a fresh
