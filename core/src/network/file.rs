@@ -435,11 +435,16 @@ mod tests {
             back.header.config.parameter_count(),
             model.header.config.parameter_count()
         );
-        // A header written before the field existed (the embedded default's is one).
+        // A header written before the field existed: the embedded default's without it.
         let (_, metadata) = safetensors::SafeTensors::read_metadata(EMBEDDED_DEFAULT).unwrap();
         let json = &metadata.metadata().as_ref().unwrap()[HEADER_KEY];
-        assert!(!json.contains("\"output\""), "{json}");
-        let header: ModelHeader = serde_json::from_str(json).unwrap();
+        let mut old: serde_json::Value = serde_json::from_str(json).unwrap();
+        old["config"]
+            .as_object_mut()
+            .expect("a config object")
+            .remove("output");
+        assert!(!old.to_string().contains("\"output\""), "{old}");
+        let header: ModelHeader = serde_json::from_value(old).unwrap();
         assert_eq!(header.config.output, OutputSpace::Image2d);
         let embedded = PianistModel::embedded_default();
         assert_eq!(embedded.header.config.output, OutputSpace::Image2d);
