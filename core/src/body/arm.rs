@@ -59,14 +59,16 @@ pub enum WristPlacement {
 /// Places `arm`'s elbow, wrist and hand in `pose` (whose shoulder is already placed): the
 /// wrist where the ray through `wrist_px` crosses the plane `z = depth_z_m`, within the arm's
 /// reach along the ray if that crossing is not, the elbow by two-bone IK with `body`'s bone
-/// lengths bent toward the rest pose's elbow side, the hand's rest bone turned like the
-/// forearm.
+/// lengths bent toward the rest pose's elbow side turned by `swivel_rad` about the line from
+/// the shoulder to the wrist (right-handed about that direction; 0 keeps the rest pose's
+/// side), the hand's rest bone turned like the forearm.
 pub fn place_arm(
     camera: &PinholeCamera,
     body: &LiftBody,
     arm: ArmJoints,
     wrist_px: [f64; 2],
     depth_z_m: f64,
+    swivel_rad: f64,
     pose: &mut Pose3,
 ) -> WristPlacement {
     let get = |p: &Pose3, j: usize| DVec3::from_array(p.joints_m[j].map(f64::from));
@@ -116,6 +118,7 @@ pub fn place_arm(
         .try_normalize()
         .or_else(|| (DVec3::X - DVec3::X.dot(axis) * axis).try_normalize())
         .unwrap_or(DVec3::Z);
+    let bend = DQuat::from_axis_angle(axis, swivel_rad) * bend;
     let elbow = shoulder + along * axis + radius * bend;
 
     let rest_fore = rest(arm.wrist) - rest(arm.elbow);
@@ -169,7 +172,7 @@ mod tests {
         ] {
             let mut pose = body.rest;
             let px = camera.project(target).expect("in front of the camera");
-            let placed = place_arm(&camera, &body, arm, px, target.z, &mut pose);
+            let placed = place_arm(&camera, &body, arm, px, target.z, 0.0, &mut pose);
             assert_eq!(placed, WristPlacement::AtDepth);
             assert!(v(pose.joints_m[arm.wrist]).distance(target) < 1e-5);
             for j in [arm.elbow, arm.wrist, arm.hand] {
@@ -201,7 +204,7 @@ mod tests {
             .project(DVec3::new(0.2, 0.8, 0.05))
             .expect("in front");
         for depth_m in [0.9, -1.5] {
-            let placed = place_arm(&camera, &body, RIGHT_ARM, px, depth_m, &mut pose);
+            let placed = place_arm(&camera, &body, RIGHT_ARM, px, depth_m, 0.0, &mut pose);
             assert_eq!(placed, WristPlacement::OnRay, "{depth_m}");
             let back = camera
                 .project(v(pose.joints_m[RIGHT_ARM.wrist]))
@@ -209,7 +212,7 @@ mod tests {
             assert!((back[0] - px[0]).abs() < 1e-3 && (back[1] - px[1]).abs() < 1e-3);
         }
         // A pixel no arm can reach from this shoulder: the wrist leaves the ray, bones kept.
-        let placed = place_arm(&camera, &body, RIGHT_ARM, [5.0, 5.0], 0.0, &mut pose);
+        let placed = place_arm(&camera, &body, RIGHT_ARM, [5.0, 5.0], 0.0, 0.0, &mut pose);
         assert_eq!(placed, WristPlacement::OffRay);
         let fore = v(pose.joints_m[RIGHT_ARM.wrist]).distance(v(pose.joints_m[RIGHT_ARM.elbow]));
         assert!((fore - body.bone_length_m(RIGHT_ARM.wrist)).abs() < 1e-5);

@@ -14,7 +14,9 @@
 //!    hysteresis; live, a streaming [`HandSplitter`] assigns each onset as it arrives).
 //! 2. **Keyboard position.** A hand aims its wrist over the centre of the keys it holds on
 //!    the 3-D keyboard ([`crate::body::keyboard`], a real piano's key places), nearer the
-//!    fall-board on black keys, with a slow drift of its depth; in the image it aims at that
+//!    fall-board on black keys, with a slow drift of its depth; toward its own end of the
+//!    keyboard (the left hand in the bass) the wrist stays inward and the outer fingers
+//!    reach ([`wrist_pitch`]); in the image it aims at that
 //!    point's projection ([`wrist_over_key_px`]). When its next onset is known
 //!    (lookahead) it moves toward it ahead of time: a free hand at once, a hand still holding
 //!    keys progressively over the last [`Style::anticipation_s`].
@@ -28,8 +30,8 @@
 //!    shoulder to the wrist with fixed upper-arm and forearm lengths, taking the bend seen in
 //!    every frame of the reference (the elbow on the +x side of the shoulder-wrist line); the
 //!    3-D body's arms are solved again in 3-D by rule 11.
-//! 6. **Torso.** The head, neck and shoulders follow both wrists' displacement from their
-//!    neutral places through a coupling fitted to real pianists (`TRUNK_FROM_WRISTS`, scaled
+//! 6. **Torso.** The head, neck and shoulders follow where both wrists are going (their
+//!    targets' displacement from their neutral places) through a coupling fitted to real pianists (`TRUNK_FROM_WRISTS`, scaled
 //!    by [`Style::lean`]): reaching up the keyboard brings the head and shoulders forward
 //!    and down, the near (left) shoulder follows both hands. The trunk also leans into loud,
 //!    busy passages (a running mean of onset density times velocity), and each shoulder
@@ -105,17 +107,21 @@ pub const REFERENCE_MEAN_POSE_PX: [[f32; 2]; JOINT_COUNT] = [
     [313.38, 390.03],
 ];
 
-/// Neutral pose of the head and torso relative to [`REFERENCE_MEAN_POSE_PX`]. Nods, strikes
-/// and leaning into loud passages all push one way, so the neutral pose sits this far from
-/// the reference mean for the mean of [`perform`] over the four pieces to come out on it
-/// (tuned by the calibration test; arm joints unused).
+/// Neutral pose of the head and torso relative to [`REFERENCE_MEAN_POSE_PX`]. Nods, strikes,
+/// the trunk's coupling to the hands and leaning into loud passages all push one way, so the
+/// neutral pose sits this far from the reference mean for the mean of [`perform`] to come out
+/// on the authors' model's: over the 51 ASAP performances, by the mean-pose offsets that
+/// `fit_performer` prints (to within 0.5 px). The authors' model's mean there is up to 9 px
+/// from its mean on its four examples (the wrists most: ASAP's music spreads the hands
+/// wider), where the calibration test checks the performer within its tolerances. Arm
+/// joints unused.
 const NEUTRAL_CORRECTION_PX: [[f32; 2]; JOINT_COUNT] = [
-    [6.4, -2.0],
-    [-0.7, -3.4],
-    [4.3, -2.6],
+    [0.3, -6.6],
+    [-0.7, -6.5],
+    [-1.2, -4.1],
     [0.0, 0.0],
     [0.0, 0.0],
-    [-1.6, -4.1],
+    [0.1, -7.4],
     [0.0, 0.0],
     [0.0, 0.0],
 ];
@@ -131,19 +137,31 @@ pub const ARM_LENGTHS_PX: [[f32; 2]; 2] = [[163.2, 124.4], [113.0, 80.3]];
 const NEUTRAL_PITCH: [f32; 2] = [58.0, 71.7];
 
 /// Wrist position `[left, right]` over [`NEUTRAL_PITCH`]: the reference mean wrists plus a
-/// correction, tuned so that [`perform`] on the four reference pieces reproduces
-/// [`REFERENCE_MEAN_POSE_PX`] on average despite the lopsided lift, strike and rest.
-const NEUTRAL_WRIST_PX: [[f32; 2]; 2] = [[305.4, 386.0], [241.8, 354.3]];
+/// correction, tuned like [`NEUTRAL_CORRECTION_PX`] so that [`perform`] on the 51 ASAP
+/// performances reproduces the authors' model's mean wrists there (to 0.1 px) despite the
+/// lopsided lift, strike, reach and rest.
+const NEUTRAL_WRIST_PX: [[f32; 2]; 2] = [[306.8, 385.9], [233.5, 351.2]];
 
 /// Height and depth `[y, z]` of each wrist `[left, right]` while its hand plays white keys,
 /// metres in the body's world frame: solved so that the wrist over [`NEUTRAL_PITCH`]'s key
 /// projects through the authors' camera onto [`NEUTRAL_WRIST_PX`] (a test checks it). Some
-/// 9-12 cm in front of the keys' front edge and 4-7 cm above their tops, as a pianist's
+/// 8-13 cm in front of the keys' front edge and 4-8 cm above their tops, as a pianist's
 /// wrists are; through that camera the real keyboard's 13.7 mm per semitone then moves a
 /// wrist 3-4 px along the image and 1.5-2.5 px up per semitone near the middle of the
 /// keyboard, the slope of the reference's wrists on the keys they play (-2.4..-3.3 px in x,
 /// -0.6..-1.6 px in y by a regression that underestimates it).
-const WRIST_OVER_KEYS_M: [[f64; 2]; 2] = [[0.760_43, 0.123_08], [0.786_27, 0.091_92]];
+const WRIST_OVER_KEYS_M: [[f64; 2]; 2] = [[0.758_84, 0.125_83], [0.802_68, 0.077_83]];
+/// Share of a hand's move away from its [`NEUTRAL_PITCH`] toward its own end of the keyboard
+/// (`[left: the bass, right: the treble]`) that its wrist makes; the outer fingers reach the
+/// rest, as a left hand takes a low bass note with its fifth finger while the wrist stays
+/// inward (at 0.65 a wrist two octaves down is some 11 cm inside the key, under the hand).
+/// Fitted with `pianist compare` to the authors' model on the 51 shared ASAP performances:
+/// its left wrist goes into the bass at about 2.1 px per semitone where the keyboard under
+/// this camera runs 3.9 px, its right wrist into the treble at the keyboard's own rate
+/// (left shares 1.0 / 0.75 / 0.7 / 0.65 / 0.6 with the rest as it is now: MAE ratio 1.08 /
+/// 0.98 / 0.97 / 0.95 / 0.96, spread 0.99 / 0.87 / 0.85 / 0.82 / 0.81). Toward the middle
+/// both wrists follow their keys in full.
+const REACH_SHARE: [f32; 2] = [0.65, 1.0];
 /// How much nearer the fall-board a hand plays black keys than white ones, metres: the
 /// black keys are shorter and stand back, so the hand moves in for them.
 const BLACK_KEY_IN_M: f32 = 0.025;
@@ -156,6 +174,12 @@ const DEPTH_DRIFT: (f32, f32) = (0.012, 0.8);
 /// Spring of a wrist's depth, Hz and damping ratio: slower than its move along the keys.
 const DEPTH_HZ: f32 = 2.0;
 const DEPTH_ZETA: f32 = 1.0;
+
+/// Turn of each elbow `[left, right]` about its shoulder-wrist line from the rest pose's
+/// side, radians ([`place_arm`]): the left elbow a little higher and further out in the
+/// image, where the authors' model has it on the ASAP performances (left 0 / 0.1 / 0.2: MAE
+/// ratio 0.949 / 0.945 / 0.948; right -0.1: 0.952).
+const ELBOW_SWIVEL_RAD: [f64; 2] = [0.1, 0.0];
 
 /// Rest position of each wrist `[left, right]` relative to its neutral position: hands
 /// dropped toward the lap, nearer the body. The reference has no rest (its model output in
@@ -178,27 +202,37 @@ const TRUNK_JOINTS: [usize; 4] = [
 /// How the trunk follows the hands: px of each trunk joint's `[x, y]` displacement per px of
 /// the wrists' displacement from their neutral places, `[left x, left y, right x, right y]`.
 /// Fitted to the authors' model on the 51 ASAP performances of `../shared/data/asap` by
-/// `cargo run --release --example fit_performer -- REF` (least squares of each coordinate,
-/// per performance about its mean; the fit's r with the reference's own trunk is 0.60 / 0.31
-/// for the nose, 0.69 / 0.62 the neck, 0.60 / 0.29 the right and 0.78 / 0.77 the left
-/// shoulder, x / y). Reaching for the high keys (right wrist to the image left and up)
-/// brings the head and shoulders forward and down; the near shoulder follows both hands.
+/// `cargo run --release --example fit_performer -- REF PERFORMER` (least squares of each of
+/// the reference's trunk coordinates on this performer's own wrists 3 frames earlier, per
+/// performance about its mean; the fit's r with the reference's trunk is 0.43 / 0.10 for the
+/// nose, 0.49 / 0.41 the neck, 0.37 / 0.20 the right and 0.58 / 0.58 the left shoulder,
+/// x / y). Fitted on the reference's own wrists instead, as before, the coupling described
+/// how the reference's trunk goes with the reference's hands, which the performer's hands
+/// match only at r 0.6; the performer's trunk then reached a mean r of 0.36, now 0.40. (These
+/// numbers are the fit to the performer one calibration step before its final mean pose;
+/// refitted on the final performer, `fit_performer` prints the same to within 0.005.)
+/// Reaching for the high keys (right wrist to the image left and up) brings the head and
+/// shoulders forward; the near shoulder follows both hands.
 const TRUNK_FROM_WRISTS: [[[f32; 4]; 2]; 4] = [
-    [[0.129, 0.056, 0.482, -0.124], [0.117, 0.004, 0.147, -0.495]],
-    [[0.007, 0.282, 0.376, -0.062], [0.040, 0.142, 0.103, -0.201]],
-    [
-        [-0.113, 0.266, 0.454, -0.260],
-        [0.047, -0.059, -0.009, -0.097],
-    ],
-    [[0.146, 0.301, 0.321, 0.081], [0.028, 0.332, 0.208, -0.312]],
+    [[0.084, -0.026, 0.260, 0.183], [0.054, 0.040, 0.004, -0.065]],
+    [[0.094, 0.009, 0.195, 0.155], [0.043, 0.038, 0.037, 0.005]],
+    [[0.051, -0.029, 0.143, 0.112], [0.005, 0.002, -0.028, -0.042]],
+    [[0.146, 0.054, 0.257, 0.197], [0.076, 0.076, 0.092, 0.048]],
 ];
 
-/// Share of [`TRUNK_FROM_WRISTS`] the trunk follows by per unit of [`Style::lean`]: the calm
-/// preset (lean 0.4) follows at 1.2 times the fitted coupling, which makes up for a least
-/// squares fit's shrinkage toward zero (by its r) and brings the trunk's spread near the
-/// reference's. Chosen with `pianist compare` (README, "Judging a generator") among values
-/// from 1.5/0.65 to 2.5/0.65, with the drift and nod sizes.
-const TRUNK_FOLLOW_PER_LEAN: f32 = 1.95 / 0.65;
+/// Share of [`TRUNK_FROM_WRISTS`] the trunk follows per unit of [`Style::lean`]: the default
+/// (lean 0.65) follows at 2.75 times the fitted coupling, which makes up for a least squares
+/// fit's shrinkage toward zero (by its r) and brings the trunk's spread near the
+/// reference's. Chosen with `pianist compare` (README, "Judging a generator"): 1, 1.6, 2,
+/// 2.5, 2.75 and 3 times gave mean r 0.446 / 0.458 / 0.460 / 0.461 / 0.461 / 0.460, spread
+/// 0.66 / 0.72 / 0.76 / 0.81 / 0.84 / 0.87 and MAE ratio 0.94 / 0.93 / 0.93 / 0.93 / 0.94 /
+/// 0.95.
+const TRUNK_FOLLOW_PER_LEAN: f32 = 2.75 / 0.65;
+/// Spring frequency of the trunk following the hands, Hz. The trunk follows where the wrists
+/// are going (their targets, which move ahead of known onsets), not where they are: following
+/// the wrists themselves at the torso's 1.05 Hz, the performer's trunk came some 0.6 s after
+/// the authors' model's (its best lag; mean r 0.434 then, 0.438 now).
+const TRUNK_FOLLOW_HZ: f32 = 1.6;
 /// Torso displacement when both hands rest: sitting back, away from the keyboard.
 const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
 /// Torso displacement per unit of playing intensity: leaning into loud, busy passages,
@@ -215,10 +249,12 @@ const SHOULDER_LIFT_SHARE: f32 = 0.3;
 /// Direction of a nod: forward (toward the keyboard, image left) and down.
 const NOD_DIR: [f32; 2] = [-0.3, 0.954];
 
-/// Strike depth at full velocity and amplitude 1, px down.
-const STRIKE_DEPTH_PX: f32 = 9.0;
+/// Strike depth at full velocity and amplitude 1, px down. This and [`LIFT_HEIGHT_PX`] (9
+/// and 10 px before) were raised for the wrists' speed, which the wrist's reach
+/// ([`REACH_SHARE`]) lowered: speed ratio to the authors' model 0.82 -> 0.87 at the same MAE.
+const STRIKE_DEPTH_PX: f32 = 12.0;
 /// Lift before an onset at full velocity and amplitude 1, px up.
-const LIFT_HEIGHT_PX: f32 = 10.0;
+const LIFT_HEIGHT_PX: f32 = 13.0;
 /// Hover height of a hand over keys it has released, px.
 const HOVER_PX: f32 = 3.0;
 /// Depth a hand rests at on keys it holds, px.
@@ -266,10 +302,11 @@ const VELOCITY_MEAN_RATE: f32 = 0.1;
 
 /// Slow postural drift (Ornstein-Uhlenbeck): standard deviation px and time constant s,
 /// for the head and each wrist. The wrists' keeps them from ever freezing and moves them
-/// across the keyboard line as well as along it, as real wrists do. The torso has none: a
+/// across the keyboard line as well as along it, as real wrists do (4 px: 5 px moved them a
+/// little further from the authors' model, 3 px left them still in 3 % of frames). The torso has none: a
 /// wander of its own, unrelated to the music, was what most set the performer apart from
 /// the authors' model (dropping the torso's 4 px raised the mean r from 0.38 to 0.42).
-const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (5.0, 0.45)];
+const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (4.0, 0.45)];
 /// Share of its drift a wrist keeps at rest in the lap.
 const REST_DRIFT_SHARE: f32 = 0.5;
 
@@ -291,15 +328,33 @@ const ARM_JOINTS: [[usize; 3]; 2] = [
 ];
 
 /// Where a hand's wrist is in 3-D when the hand is centred over a (fractional) pitch of the
-/// 3-D keyboard ([`crate::body::keyboard`]), metres: over the key, at the hand's
-/// [`WRIST_OVER_KEYS_M`] height, and at depth `depth_z_m` (the hand's white-key depth, less
-/// [`BLACK_KEY_IN_M`] on black keys).
+/// 3-D keyboard ([`crate::body::keyboard`]), metres: over the key ([`wrist_pitch`] of it
+/// toward the hand's own end of the keyboard), at the hand's [`WRIST_OVER_KEYS_M`] height,
+/// and at depth `depth_z_m` (the hand's white-key depth, less [`BLACK_KEY_IN_M`] on black
+/// keys).
 pub fn wrist_over_key_m(hand: Hand, pitch: f32, depth_z_m: f32) -> DVec3 {
     DVec3::new(
-        keyboard_x_m(pitch),
+        keyboard_x_m(wrist_pitch(hand, pitch)),
         WRIST_OVER_KEYS_M[hand.index()][0],
         f64::from(depth_z_m),
     )
+}
+
+/// The pitch a hand's wrist is over when the hand is centred over `pitch`: the pitch itself
+/// toward the middle of the keyboard, [`REACH_SHARE`] of the way from the hand's
+/// [`NEUTRAL_PITCH`] toward its own end.
+pub fn wrist_pitch(hand: Hand, pitch: f32) -> f32 {
+    let h = hand.index();
+    let from_neutral = pitch - NEUTRAL_PITCH[h];
+    let outward = match hand {
+        Hand::Left => from_neutral < 0.0,
+        Hand::Right => from_neutral > 0.0,
+    };
+    if outward {
+        NEUTRAL_PITCH[h] + REACH_SHARE[h] * from_neutral
+    } else {
+        pitch
+    }
 }
 
 /// Where a hand's wrist appears on the authors' image plane when the hand plays white keys
@@ -351,7 +406,7 @@ impl Default for Style {
             amplitude: 1.0,
             lean: 0.65,
             nod_px: 3.0,
-            sway_px: 12.0,
+            sway_px: 6.0,
             agility: 1.0,
             damping: 1.0,
             anticipation_s: 0.25,
@@ -370,7 +425,7 @@ impl Style {
             amplitude: 0.65,
             lean: 0.4,
             nod_px: 1.3,
-            sway_px: 6.0,
+            sway_px: 3.0,
             agility: 0.8,
             damping: 1.25,
             anticipation_s: 0.3,
@@ -385,7 +440,7 @@ impl Style {
             amplitude: 1.4,
             lean: 0.85,
             nod_px: 6.0,
-            sway_px: 17.0,
+            sway_px: 12.0,
             agility: 1.25,
             damping: 0.75,
             anticipation_s: 0.2,
@@ -752,7 +807,8 @@ impl ProceduralPerformer {
             self.lifted_wrist_z_m[h] = body_m.joints_m[arm.wrist][2];
             let target_px = on_canvas(self.wrist_target_px[h]).map(f64::from);
             let depth_m = f64::from(self.hands[h].depth.pos[0]);
-            place_arm(camera, body, arm, target_px, depth_m, &mut body_m);
+            let swivel_rad = ELBOW_SWIVEL_RAD[h];
+            place_arm(camera, body, arm, target_px, depth_m, swivel_rad, &mut body_m);
         }
         self.body_m = body_m;
         let mut pose = camera.project_pose(&self.body_m).unwrap_or(rig_px);
@@ -776,6 +832,7 @@ impl ProceduralPerformer {
         let zeta = style.damping;
 
         // Hands: keyboard target, rest, lift and strike.
+        let mut wrist_targets = [[0.0f32; 2]; 2];
         for (h, hand) in self.hands.iter_mut().enumerate() {
             let now = now[h];
             let active = !now.keys.is_empty();
@@ -838,6 +895,7 @@ impl ProceduralPerformer {
                 (project_px(&self.lift.0, over, NEUTRAL_WRIST_PX[h]), 1.0)
             };
             let target = add(place, scale(self.drift[1 + h], drift_share));
+            wrist_targets[h] = target;
             hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
             hand.lift
                 .step([0.0, lift_y], LIFT_HZ * freq, LIFT_ZETA * zeta);
@@ -851,9 +909,9 @@ impl ProceduralPerformer {
             if !hand.resting {
                 playing_hands += 1.0;
             }
-            let displacement = sub(hand.wrist.pos, body.neutral_wrist_px[h]);
+            let displacement = sub(wrist_targets[h], body.neutral_wrist_px[h]);
             hand.trunk_follow
-                .step(displacement, TORSO_HZ * freq, TORSO_ZETA * zeta);
+                .step(displacement, TRUNK_FOLLOW_HZ * freq, TORSO_ZETA * zeta);
         }
         let lean = style.lean * body.gain[0];
         let loudness = now[0].loudness + now[1].loudness;
@@ -1264,7 +1322,8 @@ mod tests {
     fn a_wrist_over_a_key_is_over_that_key_of_the_3d_keyboard() {
         use crate::body::joint3;
         use crate::body::keyboard::{key_centre_x_m, KEY_TOP_Y_M};
-        // Left hand holds C3 throughout; the right hand C4, then C#4, then C6, 6 s each.
+        // Left hand holds C3 throughout; the right hand C4, then C#4, then C6 (toward its own
+        // end of the keyboard, where the right wrist still follows the key), 6 s each.
         let mut notes = vec![note(0.0, 18.0, 48, 70)];
         for (k, pitch) in [60u8, 61, 84].into_iter().enumerate() {
             notes.push(note(6.0 * k as f64, 6.0 * k as f64 + 5.95, pitch, 70));
@@ -1295,9 +1354,17 @@ mod tests {
                 hand[1] > KEY_TOP_Y_M && hand[2] < wrist[2],
                 "{hand:?} {wrist:?}"
             );
+            // Below its neutral pitch the left wrist stays inward of the key (the outer
+            // fingers reach), over its `wrist_pitch`, still under the hand's span.
             let left = mean(k, joint3::LEFT_WRIST);
-            let off_m = left[0] - key_centre_x_m(48);
-            assert!(off_m.abs() < 0.012, "left wrist over C3: {off_m} m off");
+            let wrist_place_m = f64::from(keyboard_x_m(wrist_pitch(Hand::Left, 48.0)));
+            let off_m = left[0] - wrist_place_m;
+            assert!(off_m.abs() < 0.012, "left wrist over its place for C3: {off_m} m off");
+            let inward_m = left[0] - key_centre_x_m(48);
+            assert!(
+                (0.02..0.09).contains(&inward_m),
+                "left wrist {inward_m} m inward of C3"
+            );
         }
         // The hand moves in toward the fall-board for a black key.
         let (white, black) = (mean(0, joint3::RIGHT_WRIST), mean(1, joint3::RIGHT_WRIST));
