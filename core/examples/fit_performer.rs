@@ -95,8 +95,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let relative = file.strip_prefix(&reference_dir)?;
         let performer_file = Path::new(&performer_dir).join(relative);
         let reference = poses(file)?;
-        let performer = poses(&performer_file)
-            .map_err(|e| format!("{}: {e}", performer_file.display()))?;
+        let performer =
+            poses(&performer_file).map_err(|e| format!("{}: {e}", performer_file.display()))?;
         let n = reference.len().min(performer.len());
         if n <= WRIST_LAG_FRAMES {
             continue;

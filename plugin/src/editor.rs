@@ -361,13 +361,7 @@ fn draw_skeleton(ui: &mut egui::Ui, view: &EditorView, size: Vec2) {
     let rect = response.rect;
     painter.rect_filled(rect, 4.0, BACKGROUND);
     if !view.valid {
-        painter.text(
-            rect.center(),
-            Align2::CENTER_CENTER,
-            "waiting for frames…",
-            FontId::proportional(16.0),
-            Color32::GRAY,
-        );
+        draw_waiting(&painter, rect);
         return;
     }
     let plane = view.plane;
@@ -439,13 +433,7 @@ fn draw_body3d(ui: &mut egui::Ui, view: &EditorView, size: Vec2, yaw_rad: &mut f
     let rect = response.rect;
     painter.rect_filled(rect, 4.0, BACKGROUND);
     if !view.valid || !view.pose_px.is_finite() {
-        painter.text(
-            rect.center(),
-            Align2::CENTER_CENTER,
-            "waiting for frames…",
-            FontId::proportional(16.0),
-            Color32::GRAY,
-        );
+        draw_waiting(&painter, rect);
         return;
     }
     let body = lift_pose(
@@ -558,6 +546,17 @@ fn draw_roll(ui: &mut egui::Ui, view: &EditorView, size: Vec2) {
         Align2::RIGHT_TOP,
         "future",
         FontId::proportional(11.0),
+        Color32::GRAY,
+    );
+}
+
+/// The placeholder of the skeleton and 3-D panes before the first frame arrives.
+fn draw_waiting(painter: &egui::Painter, rect: Rect) {
+    painter.text(
+        rect.center(),
+        Align2::CENTER_CENTER,
+        "waiting for frames…",
+        FontId::proportional(16.0),
         Color32::GRAY,
     );
 }

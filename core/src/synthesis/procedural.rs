@@ -216,7 +216,10 @@ const TRUNK_JOINTS: [usize; 4] = [
 const TRUNK_FROM_WRISTS: [[[f32; 4]; 2]; 4] = [
     [[0.084, -0.026, 0.260, 0.183], [0.054, 0.040, 0.004, -0.065]],
     [[0.094, 0.009, 0.195, 0.155], [0.043, 0.038, 0.037, 0.005]],
-    [[0.051, -0.029, 0.143, 0.112], [0.005, 0.002, -0.028, -0.042]],
+    [
+        [0.051, -0.029, 0.143, 0.112],
+        [0.005, 0.002, -0.028, -0.042],
+    ],
     [[0.146, 0.054, 0.257, 0.197], [0.076, 0.076, 0.092, 0.048]],
 ];
 
@@ -517,8 +520,6 @@ struct Body {
     neutral_px: [[f32; 2]; JOINT_COUNT],
     /// Arm lengths `[upper, fore]` per hand.
     arm_px: [[f32; 2]; 2],
-    /// Neutral wrist position per hand (over its reference pitch), px.
-    neutral_wrist_px: [[f32; 2]; 2],
     /// Rest wrist position per hand, px.
     rest_wrist_px: [[f32; 2]; 2],
     /// Multipliers of the style's lean, nod and sway.
@@ -551,8 +552,8 @@ impl Body {
                 *l *= body_scale;
             }
         }
-        // The keyboard stays where it is; the lap moves with the seat.
-        let neutral_wrist_px = NEUTRAL_WRIST_PX;
+        // The keyboard (and so each wrist's neutral place, NEUTRAL_WRIST_PX) stays where it
+        // is; the lap moves with the seat.
         let mut rest_wrist_px = [[0.0; 2]; 2];
         for h in 0..2 {
             for c in 0..2 {
@@ -562,7 +563,6 @@ impl Body {
         Body {
             neutral_px,
             arm_px,
-            neutral_wrist_px,
             rest_wrist_px,
             gain,
             freq,
@@ -693,7 +693,7 @@ impl ProceduralPerformer {
             lift: Spring::at([0.0; 2]),
             depth: Spring::at([REST_DEPTH_M, 0.0]),
             black_share: 0.0,
-            trunk_follow: Spring::at(sub(body.rest_wrist_px[h], body.neutral_wrist_px[h])),
+            trunk_follow: Spring::at(sub(body.rest_wrist_px[h], NEUTRAL_WRIST_PX[h])),
             press_frames: 0,
             press_depth_px: 0.0,
         };
@@ -808,7 +808,15 @@ impl ProceduralPerformer {
             let target_px = on_canvas(self.wrist_target_px[h]).map(f64::from);
             let depth_m = f64::from(self.hands[h].depth.pos[0]);
             let swivel_rad = ELBOW_SWIVEL_RAD[h];
-            place_arm(camera, body, arm, target_px, depth_m, swivel_rad, &mut body_m);
+            place_arm(
+                camera,
+                body,
+                arm,
+                target_px,
+                depth_m,
+                swivel_rad,
+                &mut body_m,
+            );
         }
         self.body_m = body_m;
         let mut pose = camera.project_pose(&self.body_m).unwrap_or(rig_px);
@@ -909,7 +917,7 @@ impl ProceduralPerformer {
             if !hand.resting {
                 playing_hands += 1.0;
             }
-            let displacement = sub(wrist_targets[h], body.neutral_wrist_px[h]);
+            let displacement = sub(wrist_targets[h], NEUTRAL_WRIST_PX[h]);
             hand.trunk_follow
                 .step(displacement, TRUNK_FOLLOW_HZ * freq, TORSO_ZETA * zeta);
         }
@@ -1357,9 +1365,12 @@ mod tests {
             // Below its neutral pitch the left wrist stays inward of the key (the outer
             // fingers reach), over its `wrist_pitch`, still under the hand's span.
             let left = mean(k, joint3::LEFT_WRIST);
-            let wrist_place_m = f64::from(keyboard_x_m(wrist_pitch(Hand::Left, 48.0)));
+            let wrist_place_m = keyboard_x_m(wrist_pitch(Hand::Left, 48.0));
             let off_m = left[0] - wrist_place_m;
-            assert!(off_m.abs() < 0.012, "left wrist over its place for C3: {off_m} m off");
+            assert!(
+                off_m.abs() < 0.012,
+                "left wrist over its place for C3: {off_m} m off"
+            );
             let inward_m = left[0] - key_centre_x_m(48);
             assert!(
                 (0.02..0.09).contains(&inward_m),
