@@ -223,13 +223,14 @@ const TRUNK_FROM_WRISTS: [[[f32; 4]; 2]; 4] = [
     [[0.146, 0.054, 0.257, 0.197], [0.076, 0.076, 0.092, 0.048]],
 ];
 
-/// Share of [`TRUNK_FROM_WRISTS`] the trunk follows per unit of [`Style::lean`]: the default
-/// (lean 0.65) follows at 2.75 times the fitted coupling, which makes up for a least squares
-/// fit's shrinkage toward zero (by its r) and brings the trunk's spread near the
-/// reference's. Chosen with `pianist compare` (README, "Judging a generator"): 1, 1.6, 2,
-/// 2.5, 2.75 and 3 times gave mean r 0.446 / 0.458 / 0.460 / 0.461 / 0.461 / 0.460, spread
-/// 0.66 / 0.72 / 0.76 / 0.81 / 0.84 / 0.87 and MAE ratio 0.94 / 0.93 / 0.93 / 0.93 / 0.94 /
-/// 0.95.
+/// Share of [`TRUNK_FROM_WRISTS`] the trunk follows per unit of [`Style::lean`]: the calm
+/// preset (lean 0.4, the command line's default, with which the figures are measured) follows
+/// at 1.69 times the fitted coupling, the default style (0.65) at 2.75 times; more than 1
+/// makes up for a least squares fit's shrinkage toward zero (by its r) and brings the
+/// trunk's spread near the reference's. Chosen with `pianist compare` (README, "Judging a
+/// generator"): the calm preset at 0.62 / 0.98 / 1.23 / 1.54 / 1.69 / 1.85 times gave mean r
+/// 0.446 / 0.458 / 0.460 / 0.461 / 0.461 / 0.460, spread 0.66 / 0.72 / 0.76 / 0.81 / 0.84 /
+/// 0.87 and MAE ratio 0.94 / 0.93 / 0.93 / 0.93 / 0.94 / 0.95.
 const TRUNK_FOLLOW_PER_LEAN: f32 = 2.75 / 0.65;
 /// Spring frequency of the trunk following the hands, Hz. The trunk follows where the wrists
 /// are going (their targets, which move ahead of known onsets), not where they are: following
@@ -389,7 +390,9 @@ pub struct Style {
     pub lean: f32,
     /// Head nod on a downbeat, px.
     pub nod_px: f32,
-    /// Side-to-side sway with the beat, px each way.
+    /// Side-to-side sway with the beat, px each way. The presets' were halved (calm 6 -> 3 px,
+    /// default 12 -> 6, expressive 17 -> 12): the authors' model hardly sways with the beat,
+    /// and calm's MAE ratio against it went from 0.953 to 0.951 at the same r.
     pub sway_px: f32,
     /// Multiplier of every spring's natural frequency: higher is quicker, more agile motion.
     pub agility: f32,
