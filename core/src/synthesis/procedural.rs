@@ -31,9 +31,10 @@
 //!    every frame of the reference (the elbow on the +x side of the shoulder-wrist line); the
 //!    3-D body's arms are solved again in 3-D by rule 11.
 //! 6. **Torso.** The head, neck and shoulders follow where both wrists are going (their
-//!    targets' displacement from their neutral places) through a coupling fitted to real pianists (`TRUNK_FROM_WRISTS`, scaled
-//!    by [`Style::lean`]): reaching up the keyboard brings the head and shoulders forward
-//!    and down, the near (left) shoulder follows both hands. The trunk also leans into loud,
+//!    targets' displacement from their neutral places) through a coupling fitted to the
+//!    authors' model (`TRUNK_FROM_WRISTS`, scaled by [`Style::lean`]): reaching up the
+//!    keyboard brings the head and shoulders forward, the near (left) shoulder follows both
+//!    hands. The trunk also leans into loud,
 //!    busy passages (a running mean of onset density times velocity), and each shoulder
 //!    follows its wrist's strikes.
 //! 7. **Beat.** The body sways side to side, switching side on beats (at most every
@@ -235,7 +236,8 @@ const TRUNK_FOLLOW_PER_LEAN: f32 = 2.75 / 0.65;
 /// Spring frequency of the trunk following the hands, Hz. The trunk follows where the wrists
 /// are going (their targets, which move ahead of known onsets), not where they are: following
 /// the wrists themselves at the torso's 1.05 Hz, the performer's trunk came some 0.6 s after
-/// the authors' model's (its best lag; mean r 0.434 then, 0.438 now).
+/// the authors' model's (its best lag); the change raised the mean r from 0.434 to 0.438,
+/// measured with the trunk coupling of the time.
 const TRUNK_FOLLOW_HZ: f32 = 1.6;
 /// Torso displacement when both hands rest: sitting back, away from the keyboard.
 const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
@@ -307,9 +309,10 @@ const VELOCITY_MEAN_RATE: f32 = 0.1;
 /// Slow postural drift (Ornstein-Uhlenbeck): standard deviation px and time constant s,
 /// for the head and each wrist. The wrists' keeps them from ever freezing and moves them
 /// across the keyboard line as well as along it, as real wrists do (4 px: 5 px moved them a
-/// little further from the authors' model, 3 px left them still in 3 % of frames). The torso has none: a
-/// wander of its own, unrelated to the music, was what most set the performer apart from
-/// the authors' model (dropping the torso's 4 px raised the mean r from 0.38 to 0.42).
+/// little further from the authors' model, 3 px left them still in 3 % of frames). The
+/// torso has none: a wander of its own, unrelated to the music, was what most set the
+/// performer apart from the authors' model (dropping the torso's 4 px raised the mean r from
+/// 0.38 to 0.42).
 const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (4.0, 0.45)];
 /// Share of its drift a wrist keeps at rest in the lap.
 const REST_DRIFT_SHARE: f32 = 0.5;
@@ -590,7 +593,7 @@ struct HandState {
     depth: Spring,
     /// Share of the held keys that are black (kept while the hand holds none).
     black_share: f32,
-    /// The wrist's displacement from its neutral place as the slower trunk follows it.
+    /// The wrist target's displacement from its neutral place as the slower trunk follows it.
     trunk_follow: Spring,
     /// Frames left holding the strike.
     press_frames: u8,
