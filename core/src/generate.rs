@@ -13,6 +13,7 @@ use crate::network::model::{
 use crate::network::{offline_evaluator, OfflineEvaluator};
 use crate::skeleton::{Pose, POSE_VALUES};
 use crate::smooth::{smooth_offline, DEFAULT_HALF_WIDTH};
+use crate::synthesis::drift::OutputDrift;
 use burn::prelude::{Tensor, TensorData};
 
 use crate::input::window::{
@@ -40,7 +41,14 @@ pub struct GenerateOptions {
     /// Threads of the fast path's convolutions; 0 = every available core (results do not
     /// depend on it).
     pub threads: usize,
+    /// Seed of the postural drift added to a model trained on the procedural performer
+    /// ([`ModelHeader::postural_drift`](crate::network::file::ModelHeader)); `None` = the
+    /// network's output alone.
+    pub drift_seed: Option<u64>,
 }
+
+/// The drift seed of [`GenerateOptions::default`] and of the live engine.
+pub const DEFAULT_DRIFT_SEED: u64 = 1;
 
 impl Default for GenerateOptions {
     fn default() -> Self {
@@ -50,6 +58,7 @@ impl Default for GenerateOptions {
             compat_2019: false,
             chunk_frames: 128,
             threads: 0,
+            drift_seed: Some(DEFAULT_DRIFT_SEED),
         }
     }
 }
@@ -181,6 +190,28 @@ pub fn run_model_burn_values(
     out
 }
 
+/// The postural drift generation adds to a model's raw output: for a model trained on the
+/// procedural performer, with a drift seed, outside `compat_2019` (the authors' network has
+/// none).
+pub fn output_drift(model: &PianistModel, options: &GenerateOptions) -> Option<OutputDrift> {
+    let wanted = model.header.postural_drift && !options.compat_2019;
+    options.drift_seed.filter(|_| wanted).map(OutputDrift::new)
+}
+
+/// The raw (unsmoothed) normalized poses of a 2-D model for every frame of a piece: the
+/// network's output with its [`output_drift`]. What [`generate`] smooths.
+pub fn generate_raw(
+    model: &PianistModel,
+    frames: &[FrameInput],
+    options: &GenerateOptions,
+) -> Vec<Pose> {
+    let mut raw = run_model(model, frames, 0..frames.len(), options);
+    if let Some(mut drift) = output_drift(model, options) {
+        drift.apply_all(&mut raw);
+    }
+    raw
+}
+
 /// Normalized poses for every frame of a piece. A 3-D model's poses are its bodies'
 /// ([`generate_bodies`]) projections through the authors' camera, normalized by the model's
 /// image plane (`compat_2019` is for the authors' 2-D network and does not apply to them).
@@ -198,7 +229,7 @@ pub fn generate(
             .collect();
     }
     if !options.compat_2019 {
-        let raw = run_model(model, frames, 0..n, options);
+        let raw = generate_raw(model, frames, options);
         return if options.smooth {
             smooth_offline(&raw, DEFAULT_HALF_WIDTH)
         } else {
@@ -296,6 +327,7 @@ pub fn smooth_zero_padded(poses: &[Pose], half_width: usize) -> Vec<Pose> {
 mod tests {
     use super::*;
     use crate::network::model::ModelConfig;
+    use crate::skeleton::joint;
 
     #[test]
     fn chunking_does_not_change_the_output() {
@@ -335,6 +367,63 @@ mod tests {
         assert_eq!(compat[0], Pose::default());
         assert_eq!(compat[69], Pose::default());
         assert_ne!(compat[35], Pose::default());
+    }
+
+    #[test]
+    fn only_a_model_trained_on_the_performer_drifts_and_never_in_compat_2019() {
+        let mut model = crate::test_support::random_model(ModelConfig::default());
+        let frames = crate::test_support::random_piece(90, 4);
+        let raw = |model: &PianistModel, options: &GenerateOptions| {
+            generate(
+                model,
+                &frames,
+                &GenerateOptions {
+                    smooth: false,
+                    ..*options
+                },
+            )
+        };
+        let seeded = |seed| GenerateOptions {
+            drift_seed: Some(seed),
+            ..Default::default()
+        };
+        let network = run_model(&model, &frames, 0..90, &GenerateOptions::default());
+        assert_eq!(raw(&model, &seeded(1)), network, "no drift flag, no drift");
+        model.header.postural_drift = true;
+        let drifted = raw(&model, &seeded(1));
+        assert_eq!(drifted, raw(&model, &seeded(1)), "seeded");
+        assert_ne!(drifted, raw(&model, &seeded(2)));
+        let none = GenerateOptions {
+            drift_seed: None,
+            ..Default::default()
+        };
+        assert_eq!(raw(&model, &none), network);
+        // Only the head, elbows and wrists wander, by a few pixels.
+        let plane = model.image_plane();
+        for (d, n) in drifted.iter().zip(&network) {
+            for j in [joint::NECK, joint::RIGHT_SHOULDER, joint::LEFT_SHOULDER] {
+                assert_eq!(d.joints[j], n.joints[j]);
+            }
+            let px = d.max_abs_diff(n) * plane.scale_px;
+            assert!(px < 20.0, "{px} px");
+        }
+        assert_ne!(
+            drifted[60].joints[joint::LEFT_WRIST],
+            network[60].joints[joint::LEFT_WRIST]
+        );
+        let compat = |model: &PianistModel| {
+            generate(
+                model,
+                &frames,
+                &GenerateOptions {
+                    compat_2019: true,
+                    ..Default::default()
+                },
+            )
+        };
+        let with_flag = compat(&model);
+        model.header.postural_drift = false;
+        assert_eq!(with_flag, compat(&model), "compat-2019 has no drift");
     }
 
     #[test]

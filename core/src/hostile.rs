@@ -245,6 +245,7 @@ pub fn model_file(channels: u64, hidden: u64, tensor_values: usize, nan: bool) -
         image_plane: crate::skeleton::ImagePlane::default(),
         description: String::new(),
         batch_norm_per_window: false,
+        postural_drift: false,
     };
     let header = serde_json::to_string(&header).expect("a header serializes");
     let mut values = vec![0.5f32; tensor_values];

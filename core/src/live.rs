@@ -14,6 +14,7 @@
 
 use std::sync::Arc;
 
+use crate::generate::{output_drift, GenerateOptions};
 use crate::input::frames::FrameInput;
 use crate::input::hands::HandSplitter;
 use crate::input::time::FPS;
@@ -26,6 +27,7 @@ use crate::network::model::{
 use crate::network::{live_evaluator, LiveEvaluator};
 use crate::skeleton::{ImagePlane, Pose};
 use crate::smooth::{OnlineSmoother, DEFAULT_HALF_WIDTH};
+use crate::synthesis::drift::OutputDrift;
 use crate::synthesis::procedural::{ProceduralPerformer, Style};
 
 /// Score frames after the played one that anticipation reads: the model runs
@@ -142,6 +144,9 @@ pub struct LiveEngine {
     hands: Option<HandSplitter>,
     /// Frames played since the last reset (the splitter's clock).
     frames_played: u64,
+    /// The postural drift added to the raw output of a model trained on the procedural
+    /// performer, as offline generation adds it ([`crate::generate::output_drift`]).
+    drift: Option<OutputDrift>,
 }
 
 impl LiveEngine {
@@ -149,9 +154,11 @@ impl LiveEngine {
     pub fn new(generator: Generator, smoothing: bool) -> Self {
         let mut hands = None;
         let mut output = OutputSpace::Image2d;
+        let mut drift = None;
         let (core, image_plane) = match generator {
             Generator::Model(model) => {
                 output = model.header.config.output;
+                drift = output_drift(&model, &GenerateOptions::default());
                 let plane = model.image_plane();
                 let hint = model.header.config.roll_channels > 1;
                 hands = hint.then(HandSplitter::new);
@@ -179,6 +186,7 @@ impl LiveEngine {
             primed: false,
             hands,
             frames_played: 0,
+            drift,
         }
     }
 
@@ -217,7 +225,16 @@ impl LiveEngine {
         self.image_plane
     }
 
+    /// The model's raw pose with its drift.
+    fn drifted(&mut self, mut raw: Pose) -> Pose {
+        if let Some(drift) = self.drift.as_mut() {
+            drift.apply(&mut raw);
+        }
+        raw
+    }
+
     fn finish(&mut self, raw: Pose, frames_behind: usize) -> Option<PoseOut> {
+        let raw = self.drifted(raw);
         let normalized = match self.smoother.as_mut() {
             Some(s) => s.push(raw)?,
             None => raw,
@@ -294,6 +311,7 @@ impl LiveEngine {
         let mut out = None;
         for ahead in first..=lead {
             let raw = self.step_ahead(future, ahead);
+            let raw = self.drifted(raw);
             out = match self.smoother.as_mut() {
                 Some(s) => s.push(raw),
                 None => Some(raw),
@@ -328,6 +346,9 @@ impl LiveEngine {
         if let Some(s) = self.smoother.as_mut() {
             s.reset();
         }
+        if let Some(d) = self.drift.as_mut() {
+            d.reset();
+        }
         match &mut self.core {
             Core::Fast(stream) => stream.reset(),
             Core::Model(stepper) => stepper.reset(),
@@ -354,11 +375,27 @@ mod tests {
             .collect()
     }
 
+    /// A model trained on the performer: generation adds the postural drift.
+    fn drifting_model() -> Arc<PianistModel> {
+        let mut model = PianistModel::new(ModelConfig::default(), &default_device());
+        model.header.postural_drift = true;
+        Arc::new(model)
+    }
+
     #[test]
     fn live_output_equals_offline_generation_delayed() {
-        let model = Arc::new(PianistModel::new(ModelConfig::default(), &default_device()));
+        let model = drifting_model();
         let frames = piece(80);
         let offline = generate(&model, &frames, &GenerateOptions::default());
+        let still = GenerateOptions {
+            drift_seed: None,
+            ..Default::default()
+        };
+        assert_ne!(
+            offline,
+            generate(&model, &frames, &still),
+            "the drift is added"
+        );
         let mut engine = LiveEngine::new(Generator::Model(model), true);
         assert_eq!(engine.latency_frames(false), 31);
         let mut outputs = Vec::new();
@@ -372,9 +409,15 @@ mod tests {
         let (frames_out, live): (Vec<usize>, Vec<Pose>) = outputs.into_iter().unzip();
         assert_eq!(frames_out, (0..80 - 31).collect::<Vec<_>>());
         assert_poses_close(&live, &offline[..80 - 31], 1e-5, "live vs offline");
-        // After a reset the engine starts over, as at the start of a piece.
+        // After a reset the engine starts over, as at the start of a piece, drift included.
         engine.reset();
         assert!(engine.push_live(&frames[0]).is_none());
+        let again: Vec<Pose> = frames[1..]
+            .iter()
+            .filter_map(|f| engine.push_live(f))
+            .map(|out| out.normalized)
+            .collect();
+        assert_poses_close(&again, &offline[..again.len()], 1e-5, "after a reset");
     }
 
     #[test]
@@ -429,7 +472,7 @@ mod tests {
 
     #[test]
     fn anticipation_has_zero_latency_and_matches_offline() {
-        let model = Arc::new(PianistModel::new(ModelConfig::default(), &default_device()));
+        let model = drifting_model();
         let frames = piece(90);
         let offline = generate(&model, &frames, &GenerateOptions::default());
         let mut engine = LiveEngine::new(Generator::Model(model), true);

@@ -171,9 +171,15 @@ enum Command {
         /// Player style of the procedural performer.
         #[arg(long, value_enum, default_value = "calm")]
         style: StyleName,
-        /// Seed of the procedural performer.
+        /// Seed of the procedural performer, and of the postural drift a model trained on it
+        /// adds to its output.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// A model's output without the postural drift (a model trained on the procedural
+        /// performer adds the performer's slow, seeded wander of head and wrists, which no
+        /// note explains and the network therefore cannot give).
+        #[arg(long)]
+        no_drift: bool,
         /// Output coordinates.
         #[arg(long, value_enum, default_value = "pixels")]
         coords: Coords,
@@ -424,6 +430,7 @@ fn run(cli: Cli) -> Result<()> {
             generator,
             style,
             seed,
+            no_drift,
             coords,
             no_smooth,
             body3d,
@@ -482,6 +489,7 @@ fn run(cli: Cli) -> Result<()> {
                         metric,
                         smooth: !no_smooth,
                         compat_2019,
+                        drift_seed: (!no_drift).then_some(seed),
                         ..Default::default()
                     };
                     let plane = model.image_plane();
@@ -835,6 +843,9 @@ fn run_train(args: TrainArgs) -> Result<()> {
     )?;
     bar.finish();
     let last = history.last().cloned().or(last);
+    // Motion of the performer alone: its drift is given back at generation.
+    model.header.postural_drift =
+        args.data.recordings.is_empty() && args.output.space() == OutputSpace::Image2d;
     model.header.description = format!(
         "trained by `pianist train` ({} output) on {} recordings ({} frames), {} epochs ({} joints-only), seed {}, final loss {:.4}, joint MAE {:.4}",
         args.output.space().name(),

@@ -9,7 +9,7 @@
 //! header, the performer's camera, a motion file's `image_plane`), then every position is
 //! divided by the reference's `scale_px` (85.5141 for the authors' model, from their
 //! `scale_factor.txt`). Per-piece normalized coordinates are never compared directly: the
-//! embedded default model's image plane (scale 113.49 px) differs from the authors'
+//! embedded default model's image plane (scale 120.18 px) differs from the authors'
 //! (85.51 px), so two models' normalized outputs are not in the same units. The still-wrist
 //! threshold is in pixels.
 //!
@@ -60,7 +60,7 @@ use serde::Serialize;
 
 use crate::eval::asap::{find_asap_performances, spread_selection};
 use crate::eval::EvalError;
-use crate::generate::{run_model, GenerateOptions};
+use crate::generate::{generate_raw, GenerateOptions};
 use crate::input::metric::BeatKind;
 use crate::input::piece::{load_piece, Piece, PieceError, PieceOptions};
 use crate::input::time::{frame_of, FPS};
@@ -356,8 +356,9 @@ impl Generator {
                     smooth: false,
                     ..Default::default()
                 };
-                // What `generate` does with default options: the raw output, smoothed.
-                let raw = run_model(model, &piece.frames, 0..n, &options);
+                // What `generate` does with default options: the raw output (with the model's
+                // postural drift), smoothed.
+                let raw = generate_raw(model, &piece.frames, &options);
                 let default = smooth_offline(&raw, DEFAULT_HALF_WIDTH);
                 let px = |poses: &[Pose]| poses.iter().map(|p| plane.to_pixels(p)).collect();
                 Ok(GeneratedMotion {

@@ -348,6 +348,7 @@ pub fn load_chainer_npz(path: &Path) -> Result<PianistModel, ModelError> {
                 path.display()
             ),
             batch_norm_per_window: false,
+            postural_drift: false,
         },
     })
 }

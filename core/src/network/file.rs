@@ -42,6 +42,11 @@ pub struct ModelHeader {
     /// BatchNorm on each window's own statistics (what the authors' Chainer script computes).
     #[serde(default)]
     pub batch_norm_per_window: bool,
+    /// Trained on the procedural performer's motion, whose postural drift no input explains:
+    /// generation adds it back ([`crate::synthesis::drift::OutputDrift`]). Absent (false) in
+    /// older files and in the authors' model.
+    #[serde(default)]
+    pub postural_drift: bool,
 }
 
 /// Why a model could not be loaded or saved.
@@ -170,6 +175,7 @@ impl PianistModel {
                 image_plane: ImagePlane::default(),
                 description: String::new(),
                 batch_norm_per_window: false,
+                postural_drift: false,
             },
         }
     }
@@ -444,10 +450,17 @@ mod tests {
             .expect("a config object")
             .remove("output");
         assert!(!old.to_string().contains("\"output\""), "{old}");
+        // Nor the drift flag: an older model has no drift.
+        old.as_object_mut()
+            .expect("a header object")
+            .remove("postural_drift");
         let header: ModelHeader = serde_json::from_value(old).unwrap();
         assert_eq!(header.config.output, OutputSpace::Image2d);
+        assert!(!header.postural_drift);
         let embedded = PianistModel::embedded_default();
         assert_eq!(embedded.header.config.output, OutputSpace::Image2d);
+        // Trained on the performer alone, it gets the performer's drift back.
+        assert!(embedded.header.postural_drift);
         assert_eq!(embedded.net.output_values(), 16);
         // 3-D weights under a 2-D header do not load.
         let mut lying = model.clone();

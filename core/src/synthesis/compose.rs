@@ -1,12 +1,15 @@
 //! A small seeded composer of piano pieces, so the project has MIDI it may redistribute: the
 //! default model's training data and the built-in demo piece come from here.
 //!
-//! Rules: a key and tempo per piece, a meter from 4/4, 3/4, 2/4 and 6/8; a right-hand melody
-//! that moves mostly by step over the scale, with leaps, held notes and rests; a left-hand
-//! accompaniment pattern per phrase (block chords, Alberti bass, waltz bass, broken octaves,
-//! a walking line) over a chord progression; phrase-level dynamics and a little rubato and
-//! timing noise; the sustain pedal changed with each chord in some phrases; now and then a
-//! phrase leaves one hand silent.
+//! Rules: a key and tempo per piece, a meter from 4/4, 3/4, 2/4 and 6/8; per phrase a
+//! right-hand texture (a melody that moves mostly by step over the scale, with leaps, held
+//! notes and rests; the melody in octaves or over chords; scale runs; arpeggios over two
+//! octaves) and a left-hand accompaniment pattern (block chords, Alberti bass, waltz bass,
+//! broken octaves, a walking line, wide arpeggios, stride) over a chord progression; each
+//! hand's register moved by octaves from phrase to phrase (both hands up or down the keyboard
+//! together, or apart), so the music covers the keyboard as real repertoire does and not only
+//! the middle; phrase-level dynamics and a little rubato and timing noise; the sustain pedal
+//! changed with each chord in some phrases; now and then a phrase leaves one hand silent.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -50,7 +53,37 @@ enum Accompaniment {
     Waltz,
     Octaves,
     Walking,
+    /// Root, fifth, octave, tenth and back, one per subdivision.
+    WideArpeggio,
+    /// A low bass on strong beats, the chord an octave above on the others.
+    Stride,
 }
+
+/// What the right hand plays in a phrase.
+#[derive(Clone, Copy, PartialEq)]
+enum Texture {
+    /// A single line.
+    Melody,
+    /// The line doubled an octave below.
+    MelodyOctaves,
+    /// The line over the chord's third and fifth below it.
+    MelodyChords,
+    /// Scale runs, two notes per subdivision, turning at random.
+    Runs,
+    /// The chord broken upward and back over two octaves.
+    Arpeggio,
+}
+
+/// Octave shifts of a phrase's register, right hand then left hand, and their weights: most
+/// phrases in the middle, some with both hands higher or lower, some with the hands apart.
+const REGISTER_SHIFTS: [([i32; 2], u32); 6] = [
+    ([0, 0], 8),
+    ([1, 0], 2),
+    ([1, 1], 2),
+    ([-1, -1], 1),
+    ([0, -1], 2),
+    ([-1, 0], 1),
+];
 
 /// Composes a piece of about `duration_s` seconds from a seed.
 pub fn compose(seed: u64, duration_s: f64) -> Composition {
@@ -83,13 +116,39 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
             Accompaniment::Waltz,
             Accompaniment::Octaves,
             Accompaniment::Walking,
-        ][rng.random_range(0..5)];
+            Accompaniment::WideArpeggio,
+            Accompaniment::Stride,
+        ][rng.random_range(0..7)];
+        let texture = [
+            Texture::Melody,
+            Texture::Melody,
+            Texture::Melody,
+            Texture::MelodyOctaves,
+            Texture::MelodyChords,
+            Texture::Runs,
+            Texture::Arpeggio,
+        ][rng.random_range(0..7)];
+        let [rh_shift, lh_shift] = {
+            let total: u32 = REGISTER_SHIFTS.iter().map(|(_, w)| w).sum();
+            let mut pick = rng.random_range(0..total);
+            let mut shift = [0, 0];
+            for &(s, w) in &REGISTER_SHIFTS {
+                if pick < w {
+                    shift = s;
+                    break;
+                }
+                pick -= w;
+            }
+            shift.map(|octaves| 12 * octaves)
+        };
+        let rh_tonic = tonic + rh_shift;
+        let lh_tonic = tonic - 12 + lh_shift;
         let base_velocity: f64 = rng.random_range(45.0..95.0);
         let right_silent = rng.random_bool(0.12);
         let left_silent = !right_silent && rng.random_bool(0.12);
         let pedal = rng.random_bool(0.5);
         let tempo_scale: f64 = rng.random_range(0.9..1.1);
-        let density: f64 = rng.random_range(0.3..0.95);
+        let density: f64 = rng.random_range(0.5..1.0);
         for (bar_in_phrase, &root_degree) in progression.iter().enumerate() {
             let arc =
                 1.0 + 0.25 * ((bar_in_phrase as f64 + 0.5) / 4.0 * std::f64::consts::PI).sin();
@@ -103,7 +162,7 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
             let bar_start = t;
             let chord: Vec<i32> = [0, 2, 4]
                 .iter()
-                .map(|d| degree_pitch(tonic - 12, &scale, root_degree as i32 + d))
+                .map(|d| degree_pitch(lh_tonic, &scale, root_degree as i32 + d))
                 .collect();
             if pedal {
                 sustain.push(PedalChange {
@@ -135,8 +194,37 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                     + rng.random_range(-8.0..8.0);
                 v.clamp(15.0, 127.0) as u8
             };
-            // Right hand: a melody over the bar.
-            if !right_silent {
+            // Right hand: runs and arpeggios fill the bar; the melodies are lines over it.
+            if !right_silent && matches!(texture, Texture::Runs | Texture::Arpeggio) {
+                let notes_in_bar = steps * 2;
+                let note_s = step_s / 2.0;
+                let mut direction = if rng.random_bool(0.5) { 1 } else { -1 };
+                let arpeggio = [0, 2, 4, 7, 9, 11, 14, 11, 9, 7, 4, 2];
+                let start = rng.random_range(0..arpeggio.len());
+                for i in 0..notes_in_bar {
+                    let degree = if texture == Texture::Runs {
+                        if rng.random_bool(0.15)
+                            || !(-4..=16).contains(&(melody_degree + direction))
+                        {
+                            direction = -direction;
+                        }
+                        melody_degree += direction;
+                        melody_degree
+                    } else {
+                        root_degree as i32 + arpeggio[(start + i) % arpeggio.len()]
+                    };
+                    let onset = bar_start + i as f64 * note_s + rng.random_range(-0.01..0.01);
+                    push_note(
+                        &mut notes,
+                        onset,
+                        note_s * 0.9,
+                        degree_pitch(rh_tonic, &scale, degree),
+                        velocity(&mut rng, i % (2 * subdivisions) == 0),
+                        0,
+                    );
+                }
+                melody_degree = melody_degree.clamp(-2, 14);
+            } else if !right_silent {
                 let mut s = 0;
                 while s < steps {
                     let len = *[1usize, 1, 2, 2, 3, 4]
@@ -150,7 +238,7 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                             _ => rng.random_range(-5..=5),
                         };
                         melody_degree = (melody_degree + step).clamp(-2, 14);
-                        let pitch = degree_pitch(tonic, &scale, melody_degree);
+                        let pitch = degree_pitch(rh_tonic, &scale, melody_degree);
                         let onset = bar_start + s as f64 * step_s + rng.random_range(-0.015..0.015);
                         let held = len as f64 * step_s * rng.random_range(0.6..1.0);
                         let accent = s % subdivisions == 0;
@@ -162,14 +250,19 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                             velocity(&mut rng, accent),
                             0,
                         );
-                        if rng.random_bool(0.15) {
-                            // A third below as a second voice.
-                            let lower = degree_pitch(tonic, &scale, melody_degree - 2);
+                        // Voices below the line: a third now and then, or the texture's.
+                        let below: &[i32] = match texture {
+                            Texture::MelodyOctaves => &[-7],
+                            Texture::MelodyChords => &[-2, -4],
+                            _ if rng.random_bool(0.15) => &[-2],
+                            _ => &[],
+                        };
+                        for &degrees in below {
                             push_note(
                                 &mut notes,
                                 onset + 0.005,
                                 held,
-                                lower,
+                                degree_pitch(rh_tonic, &scale, melody_degree + degrees),
                                 velocity(&mut rng, false),
                                 0,
                             );
@@ -255,7 +348,7 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                         }
                         Accompaniment::Walking if on_beat => {
                             let p = degree_pitch(
-                                tonic - 12,
+                                lh_tonic,
                                 &scale,
                                 root_degree as i32 + beat_index as i32 % 4,
                             );
@@ -267,6 +360,41 @@ pub fn compose(seed: u64, duration_s: f64) -> Composition {
                                 velocity(&mut rng, beat_index == 0),
                                 1,
                             );
+                        }
+                        Accompaniment::WideArpeggio => {
+                            let order = [-7, -3, 0, 2, 4, 2, 0, -3];
+                            let degree = root_degree as i32 + order[s % order.len()];
+                            push_note(
+                                &mut notes,
+                                onset,
+                                step_s * 1.5,
+                                degree_pitch(lh_tonic, &scale, degree),
+                                velocity(&mut rng, s == 0),
+                                1,
+                            );
+                        }
+                        Accompaniment::Stride if on_beat => {
+                            if beat_index % 2 == 0 {
+                                push_note(
+                                    &mut notes,
+                                    onset,
+                                    bar_beat_s * 0.5,
+                                    chord[0] - 12,
+                                    velocity(&mut rng, true),
+                                    1,
+                                );
+                            } else {
+                                for &p in &chord {
+                                    push_note(
+                                        &mut notes,
+                                        onset,
+                                        bar_beat_s * 0.5,
+                                        p + 12,
+                                        velocity(&mut rng, false),
+                                        1,
+                                    );
+                                }
+                            }
                         }
                         _ => {}
                     }
@@ -301,7 +429,7 @@ fn degree_pitch(tonic: i32, scale: &[i32; 7], degree: i32) -> i32 {
     tonic + 12 * octave + step
 }
 
-/// Adds a note, its pitch kept on the 88 keys.
+/// Adds a note, its pitch moved by octaves onto the 88 keys.
 fn push_note(
     notes: &mut Vec<Note>,
     onset_s: f64,
@@ -311,7 +439,14 @@ fn push_note(
     track: u16,
 ) {
     let onset_s = onset_s.max(0.0);
-    let pitch = pitch.clamp(21, 108) as u8;
+    let mut pitch = pitch;
+    while pitch > 108 {
+        pitch -= 12;
+    }
+    while pitch < 21 {
+        pitch += 12;
+    }
+    let pitch = pitch as u8;
     notes.push(Note {
         onset_s,
         offset_s: onset_s + held_s.max(0.03),

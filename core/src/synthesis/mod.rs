@@ -1,5 +1,7 @@
-//! Music and motion made without recordings: the seeded composer of piano pieces and the
-//! procedural performer.
+//! Music and motion made without recordings: the seeded composer of piano pieces, the
+//! procedural performer and the postural drift it shares with the networks trained on it.
 
 pub mod compose;
+pub mod drift;
 pub mod procedural;
+pub mod spring;

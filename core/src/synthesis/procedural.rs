@@ -61,8 +61,6 @@
 //!
 //! The sustain pedal moves no joint of the upper body and is ignored.
 
-use std::f32::consts::TAU;
-
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -78,6 +76,8 @@ use crate::input::metric::{Beat, MetricClass};
 use crate::input::midi::Note;
 use crate::input::time::FPS;
 use crate::skeleton::{joint, Pose, JOINT_COUNT};
+use crate::synthesis::drift::PosturalDrift;
+use crate::synthesis::spring::Spring;
 
 /// Fixed time step of the dynamics: one video frame.
 pub const FRAME_DT_S: f32 = (1.0 / FPS) as f32;
@@ -170,7 +170,7 @@ const BLACK_KEY_IN_M: f32 = 0.025;
 /// afterwards a resting hand goes to the depth the lift of the 2-D rig gives its wrist.
 const REST_DEPTH_M: f32 = 0.20;
 /// Slow drift of each wrist's depth (toward and away from the fall-board): standard
-/// deviation m and time constant s, like [`DRIFT`]'s for the image.
+/// deviation m and time constant s, like [`crate::synthesis::drift::DRIFT`]'s for the image.
 const DEPTH_DRIFT: (f32, f32) = (0.012, 0.8);
 /// Spring of a wrist's depth, Hz and damping ratio: slower than its move along the keys.
 const DEPTH_HZ: f32 = 2.0;
@@ -271,8 +271,8 @@ const PRESS_FRAMES: u8 = 2;
 const LIFT_SHARE: f32 = 0.6;
 
 /// Spring natural frequencies (Hz) and damping ratios, before the style's multipliers.
-const WRIST_HZ: f32 = 3.0;
-const WRIST_ZETA: f32 = 0.85;
+pub(crate) const WRIST_HZ: f32 = 3.0;
+pub(crate) const WRIST_ZETA: f32 = 0.85;
 const LIFT_HZ: f32 = 6.0;
 const LIFT_ZETA: f32 = 0.45;
 const TORSO_HZ: f32 = 1.05;
@@ -281,8 +281,6 @@ const SWAY_HZ: f32 = 0.9;
 const SWAY_ZETA: f32 = 0.8;
 const NOD_HZ: f32 = 1.8;
 const NOD_ZETA: f32 = 0.5;
-/// Integration substeps per frame, so stiff springs stay stable at 1/30 s.
-const SUBSTEPS: usize = 4;
 
 /// Shortest time between two sway flips, s: fast beats flip every other beat or so.
 const SWAY_MIN_FLIP_S: f32 = 0.55;
@@ -306,14 +304,6 @@ const STRONG_CHORD_NOTES: usize = 3;
 /// Rate of the running mean of onset velocities, per onset frame.
 const VELOCITY_MEAN_RATE: f32 = 0.1;
 
-/// Slow postural drift (Ornstein-Uhlenbeck): standard deviation px and time constant s,
-/// for the head and each wrist. The wrists' keeps them from ever freezing and moves them
-/// across the keyboard line as well as along it, as real wrists do (4 px: 5 px moved them a
-/// little further from the authors' model, 3 px left them still in 3 % of frames). The
-/// torso has none: a wander of its own, unrelated to the music, was what most set the
-/// performer apart from the authors' model (dropping the torso's 4 px raised the mean r from
-/// 0.38 to 0.42).
-const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (4.0, 0.45)];
 /// Share of its drift a wrist keeps at rest in the lap.
 const REST_DRIFT_SHARE: f32 = 0.5;
 
@@ -492,33 +482,6 @@ impl Style {
 }
 
 /// A second-order spring-damper on a 2D point.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Spring {
-    /// Current position.
-    pos: [f32; 2],
-    /// Current velocity per second.
-    vel: [f32; 2],
-}
-
-impl Spring {
-    fn at(pos: [f32; 2]) -> Self {
-        Spring { pos, vel: [0.0; 2] }
-    }
-
-    /// One frame toward `target` (semi-implicit Euler in [`SUBSTEPS`] substeps).
-    fn step(&mut self, target: [f32; 2], freq_hz: f32, zeta: f32) {
-        let w = TAU * freq_hz;
-        let h = FRAME_DT_S / SUBSTEPS as f32;
-        for _ in 0..SUBSTEPS {
-            for ((pos, vel), goal) in self.pos.iter_mut().zip(self.vel.iter_mut()).zip(target) {
-                let accel = w * w * (goal - *pos) - 2.0 * zeta * w * *vel;
-                *vel += accel * h;
-                *pos += *vel * h;
-            }
-        }
-    }
-}
-
 /// What a performer's seed fixed: its body, seat and personal gains.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Body {
@@ -669,8 +632,8 @@ pub struct ProceduralPerformer {
     velocity_mean: f32,
     /// Running mean of onset density times velocity (1 = [`INTENSITY_ONSETS_PER_S`] loud).
     intensity: f32,
-    /// Postural drift: head, left wrist, right wrist.
-    drift: [[f32; 2]; 3],
+    /// Postural drift of the head and wrists.
+    drift: PosturalDrift,
     /// Drift of each wrist's depth, metres.
     depth_drift: [f32; 2],
     /// Each wrist's target in the image before the 2-D rig's reach, px: where rule 11 puts
@@ -723,7 +686,7 @@ impl ProceduralPerformer {
             frames_since_nod: u32::MAX / 2,
             velocity_mean: 64.0,
             intensity: 0.0,
-            drift: [[0.0; 2]; 3],
+            drift: PosturalDrift::default(),
             depth_drift: [0.0; 2],
             wrist_target_px: body.rest_wrist_px,
             lifted_wrist_z_m: [REST_DEPTH_M; 2],
@@ -908,7 +871,8 @@ impl ProceduralPerformer {
                 let over = wrist_over_key_m(Hand::BOTH[h], hand.pitch, hand.depth.pos[0]);
                 (project_px(&self.lift.0, over, NEUTRAL_WRIST_PX[h]), 1.0)
             };
-            let target = add(place, scale(self.drift[1 + h], drift_share));
+            let drift_px = self.drift.offsets_px[PosturalDrift::wrist(h)];
+            let target = add(place, scale(drift_px, drift_share));
             wrist_targets[h] = target;
             hand.wrist.step(target, WRIST_HZ * freq, WRIST_ZETA * zeta);
             hand.lift
@@ -1012,13 +976,7 @@ impl ProceduralPerformer {
             .step([nod_target, 0.0], NOD_HZ * freq, NOD_ZETA * zeta);
 
         // Postural drift.
-        for (d, &(sigma_px, tau_s)) in self.drift.iter_mut().zip(&[DRIFT[0], DRIFT[1], DRIFT[1]]) {
-            let decay = FRAME_DT_S / tau_s;
-            let kick = sigma_px * (2.0 * decay).sqrt() * 3f32.sqrt();
-            for v in d.iter_mut() {
-                *v += -*v * decay + kick * self.rng.random_range(-1.0f32..=1.0);
-            }
-        }
+        self.drift.step(&mut self.rng);
         let (sigma_m, tau_s) = DEPTH_DRIFT;
         let decay = FRAME_DT_S / tau_s;
         let kick = sigma_m * (2.0 * decay).sqrt() * 3f32.sqrt();
@@ -1051,7 +1009,13 @@ impl ProceduralPerformer {
             }
         }
         let nod = self.nod.pos[0];
-        joints[joint::NOSE] = add(joints[joint::NOSE], add(scale(NOD_DIR, nod), self.drift[0]));
+        joints[joint::NOSE] = add(
+            joints[joint::NOSE],
+            add(
+                scale(NOD_DIR, nod),
+                self.drift.offsets_px[PosturalDrift::HEAD],
+            ),
+        );
         for (h, hand) in self.hands.iter().enumerate() {
             let [s, e, w] = ARM_JOINTS[h];
             joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];

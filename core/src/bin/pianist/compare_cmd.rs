@@ -54,6 +54,10 @@ pub struct CompareArgs {
     /// Save B's motion in this folder, so the next run can use `--b motion:DIR`.
     #[arg(long, value_name = "DIR")]
     pub save_b: Option<PathBuf>,
+    /// Models' output without the postural drift a model trained on the procedural performer
+    /// adds (the network alone).
+    #[arg(long)]
+    pub no_drift: bool,
 }
 
 /// Runs `pianist compare`.
@@ -70,8 +74,15 @@ pub fn run(args: &CompareArgs) -> Result<()> {
     let b_spec: GeneratorSpec = args.b.parse()?;
     // Inputs first: a missing folder is the most common mistake and the cheapest to find.
     let performances = find_performances(&args.inputs, args.max_pieces)?;
-    let a = Generator::load(&a_spec)?;
-    let b = Generator::load(&b_spec)?;
+    let mut a = Generator::load(&a_spec)?;
+    let mut b = Generator::load(&b_spec)?;
+    if args.no_drift {
+        for generator in [&mut a, &mut b] {
+            if let Generator::Model { model, .. } = generator {
+                model.header.postural_drift = false;
+            }
+        }
+    }
     let options = CompareOptions {
         piece: PieceOptions {
             selection: if args.first_instrument {

@@ -1,0 +1,186 @@
+//! Postural drift: the slow wander of a seated player's head and wrists that no note explains.
+//!
+//! The procedural performer moves its head and wrist targets by it, and a network trained on
+//! that performer gets it back at generation ([`OutputDrift`]): a network fitted with L1 can
+//! only give the median of what its input does not determine, which for a random wander is
+//! no wander at all, and without it the wrists stand still between notes (18 % of the frames
+//! of the performer without drift, against 2 % of the authors' model on the ASAP
+//! performances) and trace lines instead of 2-D clouds.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::skeleton::{joint, Pose};
+use crate::synthesis::procedural::{FRAME_DT_S, WRIST_HZ, WRIST_ZETA};
+use crate::synthesis::spring::Spring;
+
+/// Standard deviation (px on the authors' camera) and time constant (s) of the drift, for the
+/// head and for each wrist. The wrists' keeps them from ever freezing and moves them across
+/// the keyboard line as well as along it, as real wrists do (4 px: 5 px moved them a little
+/// further from the authors' model, 3 px left them still in 3 % of frames). The torso has
+/// none: a wander of its own, unrelated to the music, was what most set the performer apart
+/// from the authors' model (dropping the torso's 4 px raised the mean r from 0.38 to 0.42).
+pub const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (4.0, 0.45)];
+
+/// Share of a wrist's drift its elbow takes in [`OutputDrift`]: the forearm swings with the
+/// wrist, so its length in the image changes less than the wrist moves.
+const ELBOW_SHARE: f32 = 0.5;
+
+/// The pixels of [`DRIFT`]: the authors' camera's scale, px per normalized unit.
+const DRIFT_SCALE_PX: f32 = 85.514_1;
+
+/// Ornstein-Uhlenbeck drift of the head and both wrists, px; stepped with the caller's
+/// random source, so a performer's seed fixes it with everything else.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PosturalDrift {
+    /// Head, left wrist, right wrist: `[x, y]` px.
+    pub offsets_px: [[f32; 2]; 3],
+}
+
+impl PosturalDrift {
+    /// Index of the head's offset in [`PosturalDrift::offsets_px`].
+    pub const HEAD: usize = 0;
+
+    /// Index of a wrist's offset (`hand`: 0 left, 1 right).
+    pub const fn wrist(hand: usize) -> usize {
+        1 + hand
+    }
+
+    /// One frame: each offset decays toward zero and takes a uniform kick scaled so its
+    /// standard deviation is [`DRIFT`]'s. Draws six numbers from `rng`, head first.
+    pub fn step(&mut self, rng: &mut ChaCha8Rng) {
+        let params = [DRIFT[0], DRIFT[1], DRIFT[1]];
+        for (offset, &(sigma_px, tau_s)) in self.offsets_px.iter_mut().zip(&params) {
+            let decay = FRAME_DT_S / tau_s;
+            let kick = sigma_px * (2.0 * decay).sqrt() * 3f32.sqrt();
+            for v in offset.iter_mut() {
+                *v += -*v * decay + kick * rng.random_range(-1.0f32..=1.0);
+            }
+        }
+    }
+}
+
+/// The drift a network trained on the performer gets back at generation, added to its raw
+/// normalized output frame by frame: the head's offset to the nose, each wrist's to the wrist
+/// and [`ELBOW_SHARE`] of it to the elbow. A wrist's offset is followed by the performer's
+/// wrist spring, as the performer's wrist follows its drifting target. Seeded;
+/// [`OutputDrift::reset`] replays it, so live generation after a reset equals offline
+/// generation.
+#[derive(Clone, Debug)]
+pub struct OutputDrift {
+    seed: u64,
+    rng: ChaCha8Rng,
+    drift: PosturalDrift,
+    /// Each wrist following its drift, px.
+    wrists: [Spring; 2],
+}
+
+impl OutputDrift {
+    /// A drift starting at rest, from a seed.
+    pub fn new(seed: u64) -> Self {
+        OutputDrift {
+            seed,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            drift: PosturalDrift::default(),
+            wrists: [Spring::at([0.0; 2]); 2],
+        }
+    }
+
+    /// Back to the start of the seed's sequence.
+    pub fn reset(&mut self) {
+        *self = Self::new(self.seed);
+    }
+
+    /// Steps one frame and adds the drift to a normalized pose. Does not allocate.
+    pub fn apply(&mut self, pose: &mut Pose) {
+        self.drift.step(&mut self.rng);
+        let unit = |px: [f32; 2], share: f32| px.map(|v| v * share / DRIFT_SCALE_PX);
+        let mut add = |j: usize, d: [f32; 2]| {
+            pose.joints[j][0] += d[0];
+            pose.joints[j][1] += d[1];
+        };
+        let offsets = self.drift.offsets_px;
+        add(joint::NOSE, unit(offsets[PosturalDrift::HEAD], 1.0));
+        for (hand, [elbow, wrist]) in [
+            [joint::LEFT_ELBOW, joint::LEFT_WRIST],
+            [joint::RIGHT_ELBOW, joint::RIGHT_WRIST],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let spring = &mut self.wrists[hand];
+            spring.step(offsets[PosturalDrift::wrist(hand)], WRIST_HZ, WRIST_ZETA);
+            let d = spring.pos;
+            add(wrist, unit(d, 1.0));
+            add(elbow, unit(d, ELBOW_SHARE));
+        }
+    }
+
+    /// [`OutputDrift::apply`] on every pose of a sequence, in order.
+    pub fn apply_all(&mut self, poses: &mut [Pose]) {
+        for pose in poses {
+            self.apply(pose);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drift_has_its_standard_deviation_and_moves_only_head_elbows_and_wrists() {
+        let mut drift = OutputDrift::new(5);
+        let frames = 60_000;
+        let mut poses = vec![Pose::default(); frames];
+        drift.apply_all(&mut poses);
+        let std = |j: usize, axis: usize| {
+            let v: Vec<f32> = poses.iter().map(|p| p.joints[j][axis]).collect();
+            let mean = v.iter().sum::<f32>() / v.len() as f32;
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32).sqrt()
+                * DRIFT_SCALE_PX
+        };
+        for axis in 0..2 {
+            let head = std(joint::NOSE, axis);
+            assert!((0.7..1.3).contains(&head), "head {head} px");
+            for (wrist, elbow) in [
+                (joint::LEFT_WRIST, joint::LEFT_ELBOW),
+                (joint::RIGHT_WRIST, joint::RIGHT_ELBOW),
+            ] {
+                let (w, e) = (std(wrist, axis), std(elbow, axis));
+                // The spring keeps most of the slow wander.
+                assert!((3.0..4.6).contains(&w), "wrist {w} px");
+                assert!(
+                    (e / w - ELBOW_SHARE).abs() < 1e-3,
+                    "elbow {e} px, wrist {w} px"
+                );
+            }
+            for j in [joint::NECK, joint::LEFT_SHOULDER, joint::RIGHT_SHOULDER] {
+                assert_eq!(std(j, axis), 0.0);
+            }
+        }
+        // A slow wander, not jitter: a wrist moves well under a pixel a frame.
+        let x: Vec<f32> = poses
+            .iter()
+            .map(|p| p.joints[joint::RIGHT_WRIST][0])
+            .collect();
+        let step_px =
+            x.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f32>() / frames as f32 * DRIFT_SCALE_PX;
+        assert!((0.05..0.6).contains(&step_px), "{step_px} px a frame");
+    }
+
+    #[test]
+    fn drift_is_seeded_and_replays_after_a_reset() {
+        let run = |drift: &mut OutputDrift| {
+            let mut poses = vec![Pose::default(); 100];
+            drift.apply_all(&mut poses);
+            poses
+        };
+        let mut a = OutputDrift::new(1);
+        let first = run(&mut a);
+        assert_eq!(first, run(&mut OutputDrift::new(1)));
+        assert_ne!(first, run(&mut OutputDrift::new(2)));
+        a.reset();
+        assert_eq!(first, run(&mut a));
+    }
+}
