@@ -53,7 +53,8 @@ enum Accompaniment {
     Waltz,
     Octaves,
     Walking,
-    /// Root, fifth, octave, tenth and back, one per subdivision.
+    /// The chord broken over two octaves, from the root an octave down up to the fifth and
+    /// back, one note per subdivision.
     WideArpeggio,
     /// A low bass on strong beats, the chord an octave above on the others.
     Stride,
@@ -66,7 +67,7 @@ enum Texture {
     Melody,
     /// The line doubled an octave below.
     MelodyOctaves,
-    /// The line over the chord's third and fifth below it.
+    /// The line with a third and a fifth below each note.
     MelodyChords,
     /// Scale runs, two notes per subdivision, turning at random.
     Runs,
