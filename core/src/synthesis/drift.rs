@@ -10,7 +10,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::skeleton::{joint, Pose};
+use crate::skeleton::{joint, ImagePlane, Pose};
 use crate::synthesis::procedural::{FRAME_DT_S, WRIST_HZ, WRIST_ZETA};
 use crate::synthesis::spring::Spring;
 
@@ -25,9 +25,6 @@ pub const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (4.0, 0.45)];
 /// Share of a wrist's drift its elbow takes in [`OutputDrift`]: the forearm swings with the
 /// wrist, so its length in the image changes less than the wrist moves.
 const ELBOW_SHARE: f32 = 0.5;
-
-/// The pixels of [`DRIFT`]: the authors' camera's scale, px per normalized unit.
-const DRIFT_SCALE_PX: f32 = 85.514_1;
 
 /// Ornstein-Uhlenbeck drift of the head and both wrists, px; stepped with the caller's
 /// random source, so a performer's seed fixes it with everything else.
@@ -94,7 +91,9 @@ impl OutputDrift {
     /// Steps one frame and adds the drift to a normalized pose. Does not allocate.
     pub fn apply(&mut self, pose: &mut Pose) {
         self.drift.step(&mut self.rng);
-        let unit = |px: [f32; 2], share: f32| px.map(|v| v * share / DRIFT_SCALE_PX);
+        // DRIFT's pixels are the authors' camera's ([`ImagePlane::default`]).
+        let scale_px = ImagePlane::default().scale_px;
+        let unit = |px: [f32; 2], share: f32| px.map(|v| v * share / scale_px);
         let mut add = |j: usize, d: [f32; 2]| {
             pose.joints[j][0] += d[0];
             pose.joints[j][1] += d[1];
@@ -138,7 +137,7 @@ mod tests {
             let v: Vec<f32> = poses.iter().map(|p| p.joints[j][axis]).collect();
             let mean = v.iter().sum::<f32>() / v.len() as f32;
             (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32).sqrt()
-                * DRIFT_SCALE_PX
+                * ImagePlane::default().scale_px
         };
         for axis in 0..2 {
             let head = std(joint::NOSE, axis);
@@ -164,8 +163,8 @@ mod tests {
             .iter()
             .map(|p| p.joints[joint::RIGHT_WRIST][0])
             .collect();
-        let step_px =
-            x.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f32>() / frames as f32 * DRIFT_SCALE_PX;
+        let step_px = x.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f32>() / frames as f32
+            * ImagePlane::default().scale_px;
         assert!((0.05..0.6).contains(&step_px), "{step_px} px a frame");
     }
 
