@@ -47,13 +47,20 @@ impl PosturalDrift {
     /// standard deviation is [`DRIFT`]'s. Draws six numbers from `rng`, head first.
     pub fn step(&mut self, rng: &mut ChaCha8Rng) {
         let params = [DRIFT[0], DRIFT[1], DRIFT[1]];
-        for (offset, &(sigma_px, tau_s)) in self.offsets_px.iter_mut().zip(&params) {
-            let decay = FRAME_DT_S / tau_s;
-            let kick = sigma_px * (2.0 * decay).sqrt() * 3f32.sqrt();
-            for v in offset.iter_mut() {
-                *v += -*v * decay + kick * rng.random_range(-1.0f32..=1.0);
-            }
+        for (offset, &(sigma, tau_s)) in self.offsets_px.iter_mut().zip(&params) {
+            ornstein_uhlenbeck_step(offset, sigma, tau_s, rng);
         }
+    }
+}
+
+/// One frame of an Ornstein-Uhlenbeck wander for each value: it decays toward zero with time
+/// constant `tau_s` and takes a uniform kick scaled so that its stationary standard deviation
+/// is `sigma` (in the values' unit). Draws one number per value from `rng`, in order.
+pub fn ornstein_uhlenbeck_step(values: &mut [f32], sigma: f32, tau_s: f32, rng: &mut ChaCha8Rng) {
+    let decay = FRAME_DT_S / tau_s;
+    let kick = sigma * (2.0 * decay).sqrt() * 3f32.sqrt();
+    for v in values.iter_mut() {
+        *v += -*v * decay + kick * rng.random_range(-1.0f32..=1.0);
     }
 }
 

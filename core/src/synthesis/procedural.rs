@@ -76,7 +76,7 @@ use crate::input::metric::{Beat, MetricClass};
 use crate::input::midi::Note;
 use crate::input::time::FPS;
 use crate::skeleton::{joint, Pose, JOINT_COUNT};
-use crate::synthesis::drift::PosturalDrift;
+use crate::synthesis::drift::{ornstein_uhlenbeck_step, PosturalDrift};
 use crate::synthesis::spring::Spring;
 
 /// Fixed time step of the dynamics: one video frame.
@@ -978,11 +978,7 @@ impl ProceduralPerformer {
         // Postural drift.
         self.drift.step(&mut self.rng);
         let (sigma_m, tau_s) = DEPTH_DRIFT;
-        let decay = FRAME_DT_S / tau_s;
-        let kick = sigma_m * (2.0 * decay).sqrt() * 3f32.sqrt();
-        for v in self.depth_drift.iter_mut() {
-            *v += -*v * decay + kick * self.rng.random_range(-1.0f32..=1.0);
-        }
+        ornstein_uhlenbeck_step(&mut self.depth_drift, sigma_m, tau_s, &mut self.rng);
 
         // Compose the pose.
         let body_shift = add(self.torso.pos, self.sway.pos);
