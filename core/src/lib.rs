@@ -19,7 +19,7 @@
 //! | [`hostile`] | generators of malformed input and the fuzz cases the readers must refuse cleanly |
 //! | `render` | videos of the skeleton over the piano roll (feature `cli`) |
 //! | [`skeleton`], [`body`], [`smooth`] | the 2-D skeleton and image plane, the 3-D body, smoothing |
-//! | [`bench`] | the performance benchmark (`pianist bench`) |
+//! | [`bench`](mod@bench) | the performance benchmark (`pianist bench`) |
 //!
 //! # Example: MIDI in, motion out
 //!

@@ -14,6 +14,7 @@
 
 use std::sync::Arc;
 
+use crate::body::Pose3;
 use crate::generate::{output_drift, GenerateOptions};
 use crate::input::frames::FrameInput;
 use crate::input::hands::HandSplitter;
@@ -58,6 +59,10 @@ pub struct PoseOut {
     pub normalized: Pose,
     /// Pixels on the generator's image plane.
     pub pixels: Pose,
+    /// The seated 3-D body (metres) whose projection the pose is, when the generator has one:
+    /// the procedural performer's, with its wrists over the keys it plays. `None` for a
+    /// network, whose 2-D pose consumers lift to a body ([`crate::body::lift`]).
+    pub body_m: Option<Pose3>,
 }
 
 /// The network on burn, stepped one window at a time with its LSTM state, on the windows of
@@ -243,6 +248,7 @@ impl LiveEngine {
             frames_behind,
             normalized,
             pixels: self.image_plane.to_pixels(&normalized),
+            body_m: None,
         })
     }
 
@@ -268,6 +274,7 @@ impl LiveEngine {
                     frames_behind: 0,
                     normalized: self.image_plane.to_normalized(&pixels),
                     pixels,
+                    body_m: Some(*p.body()),
                 })
             }
             Core::Model(stepper) => {
@@ -295,6 +302,7 @@ impl LiveEngine {
                 frames_behind: 0,
                 normalized: self.image_plane.to_normalized(&pixels),
                 pixels,
+                body_m: Some(*p.body()),
             });
         }
         let played = &self.with_hands(played);
@@ -321,6 +329,7 @@ impl LiveEngine {
             frames_behind: 0,
             normalized,
             pixels: self.image_plane.to_pixels(&normalized),
+            body_m: None,
         })
     }
 
@@ -468,6 +477,41 @@ mod tests {
             let back = engine.image_plane().to_pixels(&out.normalized);
             assert!((back.joints[4][0] - out.pixels.joints[4][0]).abs() < 1e-3);
         }
+    }
+
+    #[test]
+    fn the_procedural_pose_comes_with_the_body_it_projects_and_a_model_has_none() {
+        use crate::body::lift::PinholeCamera;
+        let generator = || Generator::Procedural {
+            style: Style::default(),
+            seed: 5,
+        };
+        let frames = piece(60);
+        let camera = PinholeCamera::authors();
+        let mut live = LiveEngine::new(generator(), true);
+        let mut anticipating = LiveEngine::new(generator(), true);
+        for (i, f) in frames.iter().enumerate() {
+            let outs = [
+                live.push_live(f).expect("a pose every frame"),
+                anticipating
+                    .push_anticipated(f, &frames[i + 1..])
+                    .expect("a pose every frame"),
+            ];
+            for out in outs {
+                let body = out.body_m.expect("the performer's body");
+                let projected = camera.project_pose(&body).expect("in front of the camera");
+                for (a, b) in projected.joints.iter().zip(&out.pixels.joints) {
+                    // The pose is kept on the canvas; this piece stays well inside it.
+                    assert!(
+                        (a[0] - b[0]).abs() < 0.05 && (a[1] - b[1]).abs() < 0.05,
+                        "{a:?} {b:?}"
+                    );
+                }
+            }
+        }
+        let mut model = LiveEngine::new(Generator::Model(drifting_model()), true);
+        let outs: Vec<PoseOut> = frames.iter().filter_map(|f| model.push_live(f)).collect();
+        assert!(!outs.is_empty() && outs.iter().all(|o| o.body_m.is_none()));
     }
 
     #[test]

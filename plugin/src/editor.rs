@@ -425,8 +425,8 @@ fn draw_skeleton(ui: &mut egui::Ui, view: &EditorView, size: Vec2) {
 }
 
 /// Draws the 3-D body over the keyboard from the orbit camera at `yaw_rad`, which a drag
-/// across the view turns: the pose lifted to the body as the `skeleton3d` OSC messages carry
-/// it.
+/// across the view turns: the body the `skeleton3d` OSC messages carry (the performer's own,
+/// else the pose lifted to it).
 fn draw_body3d(ui: &mut egui::Ui, view: &EditorView, size: Vec2, yaw_rad: &mut f64) {
     let (response, painter) = ui.allocate_painter(size, Sense::drag());
     *yaw_rad += f64::from(response.drag_delta().x) * ORBIT_RAD_PER_POINT;
@@ -436,12 +436,14 @@ fn draw_body3d(ui: &mut egui::Ui, view: &EditorView, size: Vec2, yaw_rad: &mut f
         draw_waiting(&painter, rect);
         return;
     }
-    let body = lift_pose(
-        &PinholeCamera::authors(),
-        &LiftBody::rest(),
-        &view.pose_px,
-        &mut LiftReport::default(),
-    );
+    let body = view.body_m.unwrap_or_else(|| {
+        lift_pose(
+            &PinholeCamera::authors(),
+            &LiftBody::rest(),
+            &view.pose_px,
+            &mut LiftReport::default(),
+        )
+    });
     let camera = PinholeCamera::orbiting(*yaw_rad);
     let [width_px, height_px] = [720.0f32, 480.0];
     let scale = (rect.width() / width_px).min(rect.height() / height_px);

@@ -9,9 +9,11 @@
 //! - `PREFIX/skeleton3d i f f f*36`: frame index, host seconds, host quarter notes, then
 //!   `x y z` in metres for each of the seated 3-D body's 12 joints (`pelvis`, `spine`, `neck`,
 //!   `nose`, `right_shoulder`, `right_elbow`, `right_wrist`, `right_hand`, `left_shoulder`,
-//!   `left_elbow`, `left_wrist`, `left_hand`), the 2-D pose lifted to the body
-//!   ([`pianist_core::body::lift`]): `x` toward the treble, `y` up, `z` from the keys toward
-//!   the player, origin on the floor under middle C's front edge.
+//!   `left_elbow`, `left_wrist`, `left_hand`): `x` toward the treble, `y` up, `z` from the keys
+//!   toward the player, origin on the floor under middle C's front edge. In procedural mode
+//!   (at *Motion scale* 1) it is the performer's own body, whose wrists are over the keys it
+//!   plays and whose projection is the 2-D skeleton; a network's 2-D pose is lifted to the
+//!   body ([`pianist_core::body::lift`]).
 //!
 //! About once a second, and whenever frames were dropped, a plain message
 //! `PREFIX/status i i i f` = frames dropped by the audio thread, bundles sent, latency in
@@ -94,6 +96,9 @@ pub struct OscFrame {
     pub host_beats: f64,
     /// The pose in image-plane pixels.
     pub pose_px: Pose,
+    /// The 3-D body the pose is the projection of, when the generator has one (the
+    /// procedural performer's); `None` lifts the pose.
+    pub body_m: Option<Pose3>,
 }
 
 /// A UDP socket and reusable packet buffers.
@@ -179,8 +184,10 @@ impl OscSender {
 
     /// Sends one frame's bundle, time-tagged with the current wall-clock time.
     pub fn send_frame(&mut self, frame: &OscFrame, plane: &ImagePlane) -> Result<(), OscError> {
-        let (camera, body) = &self.lift;
-        let body_m = lift_pose(camera, body, &frame.pose_px, &mut LiftReport::default());
+        let body_m = frame.body_m.unwrap_or_else(|| {
+            let (camera, body) = &self.lift;
+            lift_pose(camera, body, &frame.pose_px, &mut LiftReport::default())
+        });
         fill_bundle(&mut self.packet, frame, plane, &body_m, SystemTime::now());
         self.send_packet()
     }
@@ -302,6 +309,7 @@ mod tests {
             host_time_s: 1.4,
             host_beats: 2.8,
             pose_px: pose,
+            body_m: None,
         };
         tx.send_frame(&frame, &plane).unwrap();
         let mut buf = [0u8; 2048];
@@ -355,6 +363,7 @@ mod tests {
             host_time_s: 0.0,
             host_beats: 0.0,
             pose_px: Pose::default(),
+            body_m: None,
         };
         tx.send_frame(&frame, &ImagePlane::default()).unwrap();
         let mut buf = [0u8; 2048];
@@ -412,6 +421,7 @@ mod tests {
             host_time_s: 0.2,
             host_beats: 0.4,
             pose_px: pose,
+            body_m: None,
         };
         tx.send_frame(&frame, &ImagePlane::default()).unwrap();
         let mut buf = [0u8; 2048];
@@ -439,5 +449,46 @@ mod tests {
                 "joint {j2}: ({x}, {y}) vs ({u}, {v})"
             );
         }
+    }
+
+    /// A frame that comes with its body (the procedural performer's) sends that body as it
+    /// is, not a lift of the 2-D pose.
+    #[test]
+    fn a_frame_with_its_body_sends_that_body() {
+        use pianist_core::body::lift::LiftBody;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+            .unwrap();
+        let mut tx =
+            OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
+        let mut body = LiftBody::rest().rest;
+        for (j, joint) in body.joints_m.iter_mut().enumerate() {
+            joint[0] += 0.01 * j as f32;
+        }
+        let frame = OscFrame {
+            frame_index: 3,
+            host_time_s: 0.1,
+            host_beats: 0.2,
+            pose_px: Pose::default(),
+            body_m: Some(body),
+        };
+        tx.send_frame(&frame, &ImagePlane::default()).unwrap();
+        let mut buf = [0u8; 2048];
+        let n = rx.recv(&mut buf).unwrap();
+        let (_, OscPacket::Bundle(bundle)) = rosc::decoder::decode_udp(&buf[..n]).unwrap() else {
+            panic!("not a bundle")
+        };
+        let Some(OscPacket::Message(message)) = bundle.content.last() else {
+            panic!("no 3-D message")
+        };
+        let sent: Vec<f32> = message.args[3..]
+            .iter()
+            .map(|a| match a {
+                OscType::Float(v) => *v,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        let expected: Vec<f32> = body.joints_m.iter().flatten().copied().collect();
+        assert_eq!(sent, expected);
     }
 }

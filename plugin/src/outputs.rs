@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
+use pianist_core::body::Pose3;
 use pianist_core::io::motion::{JsonLinesWriter, MotionFrame};
 use pianist_core::skeleton::{CoordFrame, ImagePlane, Pose};
 
@@ -83,11 +84,14 @@ impl Outputs {
     }
 
     /// Sends a pose of the frame `source` to OSC and, when `record` (the transport plays and
-    /// Record is on), to the arrangement recording and the JSON Lines stream.
+    /// Record is on), to the arrangement recording and the JSON Lines stream. `body_m` is the
+    /// 3-D body the pose is the projection of, when the generator has one (else OSC and the
+    /// rig export lift the pose).
     pub fn send(
         &mut self,
         source: &FrameRecord,
         pose_px: Pose,
+        body_m: Option<Pose3>,
         plane: ImagePlane,
         record: bool,
         shared: &Shared,
@@ -99,6 +103,7 @@ impl Outputs {
                 host_time_s: source.host_time_s,
                 host_beats: source.host_beats,
                 pose_px,
+                body_m,
             };
             match osc.send_frame(&frame, &plane) {
                 Ok(()) => {
@@ -120,6 +125,7 @@ impl Outputs {
                 host_time_s: source.host_time_s,
                 host_beats: source.host_beats,
                 pose_px,
+                body_m,
             },
             plane,
         );

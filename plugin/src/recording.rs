@@ -7,8 +7,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use pianist_core::body::Pose3;
 use pianist_core::input::time::frame_time_s;
-use pianist_core::io::avatar::{write_avatar_from_2d, AvatarError, AvatarFormat};
+use pianist_core::io::avatar::{
+    write_avatar_bodies, write_avatar_from_2d, AvatarError, AvatarFormat,
+};
 use pianist_core::io::motion::{
     write_motion_json, MotionClip, MotionError, MotionFrame, MotionSource,
 };
@@ -26,6 +29,9 @@ pub struct RecordedFrame {
     pub host_beats: f64,
     /// Pose in image-plane pixels.
     pub pose_px: Pose,
+    /// The 3-D body the pose is the projection of, when the generator has one (the
+    /// procedural performer's).
+    pub body_m: Option<Pose3>,
 }
 
 /// Frames by arrangement frame index.
@@ -133,14 +139,35 @@ impl ArrangementTake {
             .collect())
     }
 
+    /// The 3-D bodies of the whole arrangement for a rig, gaps held as in
+    /// [`ArrangementTake::to_rig_poses`], when every recorded frame has its body (a take of the
+    /// procedural performer); `None` when any frame has none.
+    pub fn to_rig_bodies(&self) -> Option<Vec<Pose3>> {
+        let (&first, held) = self.frames.first_key_value()?;
+        let (&last, _) = self.frames.last_key_value()?;
+        let mut held = held.body_m?;
+        (first..=last)
+            .map(|index| {
+                if let Some(f) = self.frames.get(&index) {
+                    held = f.body_m?;
+                }
+                Some(held)
+            })
+            .collect()
+    }
+
     /// Writes the whole arrangement to `path`, atomically: a `.bvh` or `.glb` rig of the seated
-    /// 3-D body (the poses lifted to it), otherwise motion JSON. Returns the number of frames
-    /// written.
+    /// 3-D body (the performer's own bodies when every frame has one, else the poses lifted
+    /// to it), otherwise motion JSON. Returns the number of frames written.
     pub fn export(&self, path: &Path, source: &MotionSource) -> Result<usize, ExportError> {
         if path.as_os_str().is_empty() {
             return Err(ExportError::NoPath);
         }
         if let Some(format) = AvatarFormat::from_path(path) {
+            if let Some(bodies) = self.to_rig_bodies() {
+                write_avatar_bodies(path, format, &bodies)?;
+                return Ok(bodies.len());
+            }
             let poses = self.to_rig_poses()?;
             write_avatar_from_2d(path, format, &poses)?;
             return Ok(poses.len());
@@ -197,6 +224,7 @@ mod tests {
             host_time_s: t,
             host_beats: t * 2.0,
             pose_px: Pose::from_interleaved(&[t as f32; 16]),
+            body_m: None,
         }
     }
 
@@ -245,6 +273,7 @@ mod tests {
                     host_time_s: i as f64 / 30.0,
                     host_beats: f64::NAN,
                     pose_px: pose,
+                    body_m: None,
                 },
                 plane,
             );
@@ -267,5 +296,49 @@ mod tests {
             ArrangementTake::default().export(&glb, &MotionSource::default()),
             Err(ExportError::Empty)
         ));
+    }
+
+    /// A take of the procedural performer (every frame with its body) exports those bodies,
+    /// gaps held; one frame without a body and the whole take is lifted from its poses.
+    #[test]
+    fn a_take_with_bodies_exports_the_bodies() {
+        use pianist_core::body::lift::LiftBody;
+        let mut rec = ArrangementTake::default();
+        let plane = ImagePlane::default();
+        let mean = pianist_core::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
+        let body = |i: usize| {
+            let mut b = LiftBody::rest().rest;
+            b.joints_m[6][2] -= 0.01 * i as f32;
+            b
+        };
+        for i in [2usize, 3, 5] {
+            let frame = RecordedFrame {
+                host_time_s: i as f64 / 30.0,
+                host_beats: f64::NAN,
+                pose_px: Pose { joints: mean },
+                body_m: Some(body(i)),
+            };
+            rec.insert(i as i64, frame, plane);
+        }
+        let bodies = rec.to_rig_bodies().expect("every frame has its body");
+        assert_eq!(bodies, vec![body(2), body(3), body(3), body(5)]);
+        let dir = tempfile::tempdir().unwrap();
+        let exported = dir.path().join("take.bvh");
+        let direct = dir.path().join("direct.bvh");
+        assert_eq!(rec.export(&exported, &MotionSource::default()).unwrap(), 4);
+        write_avatar_bodies(&direct, AvatarFormat::Bvh, &bodies).unwrap();
+        let text = std::fs::read_to_string(&exported).unwrap();
+        assert_eq!(text, std::fs::read_to_string(&direct).unwrap());
+
+        let lifted = RecordedFrame {
+            host_time_s: 0.2,
+            host_beats: f64::NAN,
+            pose_px: Pose { joints: mean },
+            body_m: None,
+        };
+        rec.insert(6, lifted, plane);
+        assert!(rec.to_rig_bodies().is_none());
+        assert_eq!(rec.export(&exported, &MotionSource::default()).unwrap(), 5);
+        assert_ne!(std::fs::read_to_string(&exported).unwrap(), text);
     }
 }

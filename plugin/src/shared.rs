@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use atomic_float::AtomicF32;
 use crossbeam::atomic::AtomicCell;
+use pianist_core::body::Pose3;
 use pianist_core::skeleton::{ImagePlane, Pose};
 
 use crate::recording::ArrangementTake;
@@ -34,6 +35,9 @@ pub struct EditorView {
     pub pose_px: Pose,
     /// The canvas the pixels refer to.
     pub plane: ImagePlane,
+    /// The 3-D body the skeleton is the projection of, when the generator has one (the
+    /// procedural performer's); else the 3-D view lifts the skeleton.
+    pub body_m: Option<Pose3>,
     /// Frame index of the pose.
     pub frame_index: i64,
     /// Host seconds of the pose's frame.
@@ -54,6 +58,7 @@ impl Default for EditorView {
             valid: false,
             pose_px: Pose::default(),
             plane: ImagePlane::default(),
+            body_m: None,
             frame_index: 0,
             host_time_s: 0.0,
             host_beats: f64::NAN,

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use pianist_core::body::Pose3;
 use pianist_core::input::frames::FrameInput;
 use pianist_core::live::LiveEngine;
 use pianist_core::skeleton::{ImagePlane, Pose, JOINT_COUNT};
@@ -128,7 +129,7 @@ struct Worker {
     mode: Mode,
     /// Poses (with their canvas) held until they are as late as the reported latency, for an
     /// engine faster than that until the host restarts the plugin.
-    hold: PoseHold<(Pose, ImagePlane)>,
+    hold: PoseHold<HeldPose>,
     /// Score for anticipation.
     score: Option<Arc<Score>>,
     /// Future frames buffer for anticipation (reused).
@@ -231,8 +232,8 @@ impl Worker {
             self.handle_queued(|_| started.elapsed() < DRAIN_ON_STOP);
         }
         if let Some(newest) = self.history_count.checked_sub(1) {
-            while let Some((behind, (pose, plane))) = self.hold.pop_any(newest) {
-                self.publish(behind, pose, plane);
+            while let Some((behind, held)) = self.hold.pop_any(newest) {
+                self.publish(behind, held);
             }
         }
         self.outputs.flush();
@@ -373,11 +374,16 @@ impl Worker {
         if let Some(out) = out {
             let plane = engine.image_plane();
             if let Some(position) = newest.checked_sub(out.frames_behind as u64) {
-                self.hold.push(position, (out.pixels, plane));
+                let held = HeldPose {
+                    pose_px: out.pixels,
+                    plane,
+                    body_m: out.body_m,
+                };
+                self.hold.push(position, held);
             }
         }
-        while let Some((behind, (pose, plane))) = self.hold.pop_due(newest) {
-            self.publish(behind, pose, plane);
+        while let Some((behind, held)) = self.hold.pop_due(newest) {
+            self.publish(behind, held);
         }
         self.frames_since_status += 1;
         let dropped = self.drops_base + self.receiver.dropped();
@@ -396,22 +402,28 @@ impl Worker {
     }
 
     /// Sends a pose to every output.
-    fn publish(&mut self, frames_behind: usize, pose_px: Pose, plane: ImagePlane) {
+    fn publish(&mut self, frames_behind: usize, held: HeldPose) {
         let Some(source) = self.record_behind(frames_behind).copied() else {
             return;
         };
-        let pose_px = self.scale_motion(pose_px);
+        let HeldPose { plane, .. } = held;
+        let pose_px = self.scale_motion(held.pose_px);
+        // A pose scaled by *Motion scale* is no longer the body's projection: it is lifted.
+        let body_m = held
+            .body_m
+            .filter(|_| self.params.motion_scale.value() == 1.0);
         let status = &self.shared.status;
         status.poses_out.fetch_add(1, Ordering::Relaxed);
 
         if self.shared.is_editor_open() {
-            self.publish_view(frames_behind, &source, pose_px, plane);
+            self.publish_view(frames_behind, &source, pose_px, body_m, plane);
         }
 
         let playing = source.is_playing();
         self.outputs.send(
             &source,
             pose_px,
+            body_m,
             plane,
             playing && self.params.record.value(),
             &self.shared,
@@ -444,12 +456,14 @@ impl Worker {
         frames_behind: usize,
         source: &FrameRecord,
         pose_px: Pose,
+        body_m: Option<Pose3>,
         plane: ImagePlane,
     ) {
         let mut view = EditorView {
             valid: true,
             pose_px,
             plane,
+            body_m,
             frame_index: source.frame_index,
             host_time_s: source.host_time_s,
             host_beats: source.host_beats,
@@ -512,4 +526,13 @@ fn empty_record() -> FrameRecord {
         tempo_bpm: f64::NAN,
         flags: 0,
     }
+}
+
+/// A pose on its way out (held for the latency): pixels, their canvas and, from the
+/// procedural performer, the 3-D body it is the projection of.
+#[derive(Clone, Copy, Debug)]
+struct HeldPose {
+    pose_px: Pose,
+    plane: ImagePlane,
+    body_m: Option<Pose3>,
 }

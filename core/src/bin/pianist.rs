@@ -783,23 +783,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
         output: args.output.space(),
         ..Default::default()
     };
-    let config = TrainConfig {
-        epochs: args.epochs,
-        joint_only_epochs: args.joint_only_epochs,
-        chunk_frames: args.chunk_frames,
-        batch_size: args.batch_size,
-        learning_rate: args.learning_rate,
-        spread_weight: args.spread_weight,
-        speed_weight: args.speed_weight,
-        seed: args.seed,
-        metric: if args.data.no_metric {
-            MetricModeSetting::Off
-        } else {
-            MetricModeSetting::On
-        },
-        max_steps: args.max_steps,
-        ..Default::default()
-    };
+    let config = train_config(&args);
     let mut start = PianistModel::new(model_config.clone(), &default_device().autodiff());
     start.header.image_plane = image_plane_from(&norms);
     let bar = ProgressBar::new(args.epochs as u64);
@@ -894,10 +878,8 @@ fn check_data_options(data: &DataArgs) -> Result<()> {
     Ok(())
 }
 
-/// The training options of the command line, checked like [`TrainConfig::validate`].
-fn check_train_options(args: &TrainArgs) -> Result<()> {
-    check_data_options(&args.data)?;
-    check_output_data(args.output.space(), &args.data)?;
+/// The training configuration the command line asks for.
+fn train_config(args: &TrainArgs) -> TrainConfig {
     TrainConfig {
         epochs: args.epochs,
         joint_only_epochs: args.joint_only_epochs,
@@ -906,9 +888,23 @@ fn check_train_options(args: &TrainArgs) -> Result<()> {
         learning_rate: args.learning_rate,
         spread_weight: args.spread_weight,
         speed_weight: args.speed_weight,
+        seed: args.seed,
+        metric: if args.data.no_metric {
+            MetricModeSetting::Off
+        } else {
+            MetricModeSetting::On
+        },
+        max_steps: args.max_steps,
         ..Default::default()
     }
-    .validate()?;
+}
+
+/// The training options of the command line, checked like [`TrainConfig::validate`], before
+/// any data is made or read.
+fn check_train_options(args: &TrainArgs) -> Result<()> {
+    check_data_options(&args.data)?;
+    check_output_data(args.output.space(), &args.data)?;
+    train_config(args).validate()?;
     Ok(())
 }
 

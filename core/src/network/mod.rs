@@ -14,7 +14,7 @@
 //!
 //! Each evaluator refuses a model with its own error ([`fast::FastError`],
 //! [`chainer_order::ChainerOrderError`]); reading burn's weights into plain buffers, which
-//! both do, fails with [`weights::WeightError`]. Model files are [`file`], the import of the
+//! both do, fails with [`weights::WeightError`]. Model files are [`file`](mod@file), the import of the
 //! authors' Chainer weights [`chainer_import`].
 
 use std::sync::{Arc, Mutex, PoisonError, Weak};

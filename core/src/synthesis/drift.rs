@@ -66,7 +66,7 @@ pub fn ornstein_uhlenbeck_step(values: &mut [f32], sigma: f32, tau_s: f32, rng: 
 
 /// The drift a network trained on the performer gets back at generation, added to its raw
 /// normalized output frame by frame: the head's offset to the nose, each wrist's to the wrist
-/// and [`ELBOW_SHARE`] of it to the elbow. A wrist's offset is followed by the performer's
+/// and `ELBOW_SHARE` (half) of it to the elbow. A wrist's offset is followed by the performer's
 /// wrist spring, as the performer's wrist follows its drifting target. Seeded;
 /// [`OutputDrift::reset`] replays it, so live generation after a reset equals offline
 /// generation.

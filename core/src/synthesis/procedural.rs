@@ -326,8 +326,8 @@ const ARM_JOINTS: [[usize; 3]; 2] = [
 
 /// Where a hand's wrist is in 3-D when the hand is centred over a (fractional) pitch of the
 /// 3-D keyboard ([`crate::body::keyboard`]), metres: over the key ([`wrist_pitch`] of it
-/// toward the hand's own end of the keyboard), at the hand's [`WRIST_OVER_KEYS_M`] height,
-/// and at depth `depth_z_m` (the hand's white-key depth, less [`BLACK_KEY_IN_M`] on black
+/// toward the hand's own end of the keyboard), at the hand's `WRIST_OVER_KEYS_M` height,
+/// and at depth `depth_z_m` (the hand's white-key depth, less `BLACK_KEY_IN_M` on black
 /// keys).
 pub fn wrist_over_key_m(hand: Hand, pitch: f32, depth_z_m: f32) -> DVec3 {
     DVec3::new(
@@ -338,8 +338,8 @@ pub fn wrist_over_key_m(hand: Hand, pitch: f32, depth_z_m: f32) -> DVec3 {
 }
 
 /// The pitch a hand's wrist is over when the hand is centred over `pitch`: the pitch itself
-/// toward the middle of the keyboard, [`REACH_SHARE`] of the way from the hand's
-/// [`NEUTRAL_PITCH`] toward its own end.
+/// toward the middle of the keyboard, `REACH_SHARE` (0.65 for the left hand, 1 for the right) of
+/// the way from the hand's `NEUTRAL_PITCH` toward its own end.
 pub fn wrist_pitch(hand: Hand, pitch: f32) -> f32 {
     let h = hand.index();
     let from_neutral = pitch - NEUTRAL_PITCH[h];

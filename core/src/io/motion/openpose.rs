@@ -24,7 +24,7 @@ const MAX_OPENPOSE_SPAN: i64 = 10_000_000;
 /// that land before frame 0 are skipped unread.
 ///
 /// A joint is valid when x, y and confidence are finite numbers and the confidence is positive
-/// and at least `min_confidence` ([`DEFAULT_MIN_CONFIDENCE`] is a good default). A frame with
+/// and at least `min_confidence` ([`super::DEFAULT_MIN_CONFIDENCE`] is a good default). A frame with
 /// no people or a short keypoint list gives invalid joints, not an error; so do the `NaN` and
 /// `Infinity` that some writers put in JSON. Frame numbers missing between the first and the
 /// last file become frames with every joint invalid, so indices are contiguous from the first
