@@ -126,30 +126,30 @@ impl ArrangementTake {
     /// one to the last: a rig has no missing frames, so a gap holds the last pose played
     /// before it.
     pub fn to_rig_poses(&self) -> Result<Vec<Pose>, ExportError> {
-        let (&first, held) = self.frames.first_key_value().ok_or(ExportError::Empty)?;
-        let (&last, _) = self.frames.last_key_value().ok_or(ExportError::Empty)?;
-        let mut held = held.pose_px;
-        Ok((first..=last)
-            .map(|index| {
-                if let Some(f) = self.frames.get(&index) {
-                    held = f.pose_px;
-                }
-                held
-            })
-            .collect())
+        self.held_over_gaps(|f| Some(f.pose_px))
+            .ok_or(ExportError::Empty)
     }
 
     /// The 3-D bodies of the whole arrangement for a rig, gaps held as in
     /// [`ArrangementTake::to_rig_poses`], when every recorded frame has its body (a take of the
     /// procedural performer); `None` when any frame has none.
     pub fn to_rig_bodies(&self) -> Option<Vec<Pose3>> {
+        self.held_over_gaps(|f| f.body_m)
+    }
+
+    /// `value` of every frame from the first recorded one to the last, a gap holding the
+    /// value before it; `None` for an empty take or when `value` gives `None` for a frame.
+    fn held_over_gaps<T: Copy>(
+        &self,
+        value: impl Fn(&RecordedFrame) -> Option<T>,
+    ) -> Option<Vec<T>> {
         let (&first, held) = self.frames.first_key_value()?;
         let (&last, _) = self.frames.last_key_value()?;
-        let mut held = held.body_m?;
+        let mut held = value(held)?;
         (first..=last)
             .map(|index| {
                 if let Some(f) = self.frames.get(&index) {
-                    held = f.body_m?;
+                    held = value(f)?;
                 }
                 Some(held)
             })
