@@ -401,17 +401,39 @@ mod tests {
         assert!(osc_prefix_problem("/duet/left_2").is_none());
     }
 
+    /// Sends `frame` to a real socket and returns the joints' floats of the bundle's 3-D
+    /// message (after its frame index, seconds and beats).
+    fn skeleton3d_sent(frame: &OscFrame) -> Vec<f32> {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+            .unwrap();
+        let mut tx =
+            OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
+        tx.send_frame(frame, &ImagePlane::default()).unwrap();
+        let mut buf = [0u8; 2048];
+        let n = rx.recv(&mut buf).unwrap();
+        let (_, OscPacket::Bundle(bundle)) = rosc::decoder::decode_udp(&buf[..n]).unwrap() else {
+            panic!("not a bundle")
+        };
+        let Some(OscPacket::Message(message)) = bundle.content.last() else {
+            panic!("no 3-D message")
+        };
+        assert_eq!(message.addr, "/pianist/skeleton3d");
+        message.args[3..]
+            .iter()
+            .map(|a| match a {
+                OscType::Float(v) => *v,
+                other => panic!("{other:?}"),
+            })
+            .collect()
+    }
+
     /// The 3-D message is the 2-D pose lifted to the body: its joints, projected through the
     /// lift's camera, land on the 2-D joints that were sent.
     #[test]
     fn the_3d_message_projects_onto_the_2d_pose() {
         use pianist_core::body::JOINT3_OF_2D;
         use pianist_core::synthesis::procedural::REFERENCE_MEAN_POSE_PX;
-        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
-            .unwrap();
-        let mut tx =
-            OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
         let mut pose = Pose {
             joints: REFERENCE_MEAN_POSE_PX,
         };
@@ -423,22 +445,7 @@ mod tests {
             pose_px: pose,
             body_m: None,
         };
-        tx.send_frame(&frame, &ImagePlane::default()).unwrap();
-        let mut buf = [0u8; 2048];
-        let n = rx.recv(&mut buf).unwrap();
-        let (_, OscPacket::Bundle(bundle)) = rosc::decoder::decode_udp(&buf[..n]).unwrap() else {
-            panic!("not a bundle")
-        };
-        let Some(OscPacket::Message(body)) = bundle.content.last() else {
-            panic!("no 3-D message")
-        };
-        let values: Vec<f64> = body.args[3..]
-            .iter()
-            .map(|a| match a {
-                OscType::Float(v) => f64::from(*v),
-                other => panic!("{other:?}"),
-            })
-            .collect();
+        let values: Vec<f64> = skeleton3d_sent(&frame).into_iter().map(f64::from).collect();
         let camera = PinholeCamera::authors();
         for (j2, &j3) in JOINT3_OF_2D.iter().enumerate() {
             let p = glam::DVec3::from_slice(&values[3 * j3..3 * j3 + 3]);
@@ -456,11 +463,6 @@ mod tests {
     #[test]
     fn a_frame_with_its_body_sends_that_body() {
         use pianist_core::body::lift::LiftBody;
-        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-        rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
-            .unwrap();
-        let mut tx =
-            OscSender::connect(&rx.local_addr().unwrap().to_string(), DEFAULT_OSC_PREFIX).unwrap();
         let mut body = LiftBody::rest().rest;
         for (j, joint) in body.joints_m.iter_mut().enumerate() {
             joint[0] += 0.01 * j as f32;
@@ -472,22 +474,7 @@ mod tests {
             pose_px: Pose::default(),
             body_m: Some(body),
         };
-        tx.send_frame(&frame, &ImagePlane::default()).unwrap();
-        let mut buf = [0u8; 2048];
-        let n = rx.recv(&mut buf).unwrap();
-        let (_, OscPacket::Bundle(bundle)) = rosc::decoder::decode_udp(&buf[..n]).unwrap() else {
-            panic!("not a bundle")
-        };
-        let Some(OscPacket::Message(message)) = bundle.content.last() else {
-            panic!("no 3-D message")
-        };
-        let sent: Vec<f32> = message.args[3..]
-            .iter()
-            .map(|a| match a {
-                OscType::Float(v) => *v,
-                other => panic!("{other:?}"),
-            })
-            .collect();
+        let sent = skeleton3d_sent(&frame);
         let expected: Vec<f32> = body.joints_m.iter().flatten().copied().collect();
         assert_eq!(sent, expected);
     }
