@@ -632,6 +632,21 @@ fn eval_lopo_bad_data_gives_one_clear_line() {
         "--asap DIR or --synthetic N",
         &table,
     );
+    // Each player is measured against another player's motion: one is not enough.
+    assert_clean_failure(
+        &pianist(&[
+            "eval",
+            "--lopo",
+            "--synthetic",
+            "3",
+            "--players",
+            "calm",
+            "--table",
+            s(&table),
+        ]),
+        "at least two --players",
+        &table,
+    );
 }
 
 #[test]

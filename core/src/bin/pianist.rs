@@ -26,7 +26,7 @@ use pianist_core::synthesis::procedural::{perform_bodies, Style};
 use pianist_core::training::dataset::{
     image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose,
     model_body_error_mm, model_mae, procedural_recording, read_motion_for, recording_from_motion,
-    style_presets, synthetic_piece, synthetic_recordings,
+    synthetic_piece, synthetic_recordings,
 };
 use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
@@ -89,6 +89,8 @@ enum StyleName {
     Calm,
     /// Large motion with lean, nods and sway.
     Expressive,
+    /// Between the two.
+    Default,
 }
 
 impl StyleName {
@@ -96,6 +98,16 @@ impl StyleName {
         match self {
             StyleName::Calm => Style::calm(),
             StyleName::Expressive => Style::expressive(),
+            StyleName::Default => Style::default(),
+        }
+    }
+
+    /// The style's name, as `--style` takes it.
+    fn name(self) -> &'static str {
+        match self {
+            StyleName::Calm => "calm",
+            StyleName::Expressive => "expressive",
+            StyleName::Default => "default",
         }
     }
 }
@@ -304,9 +316,20 @@ struct DataArgs {
     /// Seed of the synthetic corpus.
     #[arg(long, default_value_t = 1)]
     data_seed: u64,
+    /// The procedural performer's styles, one piece each in turn (`--synthetic` and
+    /// `--procedural-midi`).
+    #[arg(long, value_enum, value_delimiter = ',', num_args = 1.., default_value = "calm,expressive")]
+    players: Vec<StyleName>,
     /// No metric input (the paper's ablation).
     #[arg(long)]
     no_metric: bool,
+}
+
+impl DataArgs {
+    /// The named styles `--players` asks for, in turn.
+    fn player_styles(&self) -> Vec<(&'static str, Style)> {
+        self.players.iter().map(|p| (p.name(), p.style())).collect()
+    }
 }
 
 #[derive(clap::Args)]
@@ -721,7 +744,7 @@ fn load_data(
         recordings.push(rec);
         norms.push(norm);
     }
-    let styles = style_presets();
+    let styles = data.player_styles();
     for (k, midi) in data.procedural_midi.iter().enumerate() {
         let piece = load_piece(midi, &options)?;
         let (style_name, style) = &styles[k % styles.len()];
@@ -735,8 +758,12 @@ fn load_data(
         norms.push(norm);
     }
     if data.synthetic > 0 {
-        let (mut recs, mut n) =
-            synthetic_recordings(data.synthetic, data.synthetic_seconds, data.data_seed);
+        let (mut recs, mut n) = synthetic_recordings(
+            data.synthetic,
+            data.synthetic_seconds,
+            data.data_seed,
+            &styles,
+        );
         if data.no_metric {
             for r in &mut recs {
                 for f in &mut r.frames {

@@ -144,14 +144,20 @@ pub fn style_presets() -> Vec<(&'static str, Style)> {
     vec![("calm", Style::calm()), ("expressive", Style::expressive())]
 }
 
-/// The synthetic corpus: `count` composed pieces of `duration_s`, each played by the style
-/// presets in turn, seeds from `seed`.
+/// The synthetic corpus: `count` composed pieces of `duration_s`, each played by the next of
+/// `players` (named styles, in turn; none: the [`style_presets`]), seeds from `seed`.
 pub fn synthetic_recordings(
     count: usize,
     duration_s: f64,
     seed: u64,
+    players: &[(&str, Style)],
 ) -> (Vec<Recording>, Vec<Normalization>) {
-    let styles = style_presets();
+    let presets = style_presets();
+    let styles = if players.is_empty() {
+        &presets[..]
+    } else {
+        players
+    };
     let mut recordings = Vec::new();
     let mut norms = Vec::new();
     for k in 0..count {
@@ -295,4 +301,28 @@ pub fn model_body_error_mm(
             mean_joint_error_mm(&generate_bodies(model, &r.frames, options), &r.bodies)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_synthetic_corpus_is_played_by_the_players_asked_for_in_turn() {
+        let calm = [("calm", Style::calm())];
+        let (only_calm, _) = synthetic_recordings(2, 4.0, 3, &calm);
+        let (presets, _) = synthetic_recordings(2, 4.0, 3, &[]);
+        let names = |r: &[Recording]| r.iter().map(|r| r.name.clone()).collect::<Vec<_>>();
+        assert_eq!(
+            names(&only_calm),
+            ["synthetic-3000-calm", "synthetic-3001-calm"]
+        );
+        assert_eq!(
+            names(&presets),
+            ["synthetic-3000-calm", "synthetic-3001-expressive"]
+        );
+        // The same piece by the same player is the same motion; by another player it is not.
+        assert_eq!(only_calm[0].poses, presets[0].poses);
+        assert_ne!(only_calm[1].poses, presets[1].poses);
+    }
 }

@@ -815,7 +815,12 @@ mod tests {
 
     #[test]
     fn a_3d_model_learns_the_performers_bodies_and_refuses_recordings_without() {
-        let (recs, _) = crate::training::dataset::synthetic_recordings(2, 4.0, 3);
+        let (recs, _) = crate::training::dataset::synthetic_recordings(
+            2,
+            4.0,
+            3,
+            &crate::training::dataset::style_presets(),
+        );
         assert!(recs.iter().all(|r| r.bodies.len() == r.frames.len()));
         let model_config = ModelConfig {
             output: OutputSpace::Body3d,

@@ -10,7 +10,7 @@ use pianist_core::eval::lopo::{
     run_lopo, Condition, EvalDataset, EvalPiece, LopoEvent, LopoOptions,
 };
 use pianist_core::input::piece::PieceOptions;
-use pianist_core::training::dataset::{style_presets, synthetic_piece};
+use pianist_core::training::dataset::synthetic_piece;
 use pianist_core::training::train::{TrainConfig, TrainEvent};
 
 use crate::DataArgs;
@@ -77,6 +77,11 @@ fn dataset(data: &DataArgs, args: &LopoArgs) -> Result<EvalDataset> {
     if data.no_metric {
         bail!("--lopo trains with and without the metric input itself; leave out --no-metric");
     }
+    if data.players.len() < 2 {
+        bail!(
+            "--lopo measures each player against another one's motion: give at least two --players"
+        );
+    }
     if let Some(c) = args.clip_seconds {
         if !(c.is_finite() && c > 0.0) {
             bail!("--clip-seconds {c}: expected a positive number of seconds");
@@ -119,7 +124,8 @@ fn dataset(data: &DataArgs, args: &LopoArgs) -> Result<EvalDataset> {
             )
         }
     };
-    let players = style_presets()
+    let players = data
+        .player_styles()
         .into_iter()
         .map(|(n, s)| (n.to_owned(), s))
         .collect();
