@@ -230,6 +230,16 @@ impl LiveEngine {
         self.image_plane
     }
 
+    /// The engine without the postural drift a model trained on the procedural performer adds
+    /// (the network alone, as `pianist generate --no-drift`); `on` keeps it. The procedural
+    /// performer's own drift is part of its motion and stays.
+    pub fn with_postural_drift(mut self, on: bool) -> Self {
+        if !on {
+            self.drift = None;
+        }
+        self
+    }
+
     /// The model's raw pose with its drift.
     fn drifted(&mut self, mut raw: Pose) -> Pose {
         if let Some(drift) = self.drift.as_mut() {
@@ -405,7 +415,7 @@ mod tests {
             generate(&model, &frames, &still),
             "the drift is added"
         );
-        let mut engine = LiveEngine::new(Generator::Model(model), true);
+        let mut engine = LiveEngine::new(Generator::Model(model.clone()), true);
         assert_eq!(engine.latency_frames(false), 31);
         let mut outputs = Vec::new();
         for (i, f) in frames.iter().enumerate() {
@@ -427,6 +437,18 @@ mod tests {
             .map(|out| out.normalized)
             .collect();
         assert_poses_close(&again, &offline[..again.len()], 1e-5, "after a reset");
+
+        // Without the drift the engine gives the network alone, as offline with --no-drift.
+        let mut network_alone =
+            LiveEngine::new(Generator::Model(model.clone()), true).with_postural_drift(false);
+        let live: Vec<Pose> = frames
+            .iter()
+            .filter_map(|f| network_alone.push_live(f))
+            .map(|out| out.normalized)
+            .collect();
+        let offline_still = generate(&model, &frames, &still);
+        assert_ne!(live, offline[..live.len()], "the drift is gone");
+        assert_poses_close(&live, &offline_still[..live.len()], 1e-5, "without drift");
     }
 
     #[test]

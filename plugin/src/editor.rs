@@ -156,6 +156,9 @@ impl PianistEditor {
             ui.label("Smoothing");
             ui.add(ParamSlider::for_param(&p.smoothing, setter));
             ui.end_row();
+            ui.label("Postural drift");
+            ui.add(ParamSlider::for_param(&p.postural_drift, setter));
+            ui.end_row();
             ui.label("Motion scale");
             ui.add(ParamSlider::for_param(&p.motion_scale, setter));
             ui.end_row();

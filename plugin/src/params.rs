@@ -54,6 +54,11 @@ pub struct PianistParams {
     /// Online smoothing of the joints (adds its delay to the live latency).
     #[id = "smooth"]
     pub smoothing: BoolParam,
+    /// Add the procedural performer's slow postural drift (head and wrists) to a model trained
+    /// on it, as offline generation does; off: the network alone. (The procedural mode's
+    /// performer drifts as part of its motion either way.)
+    #[id = "drift"]
+    pub postural_drift: BoolParam,
     /// Scales the skeleton's movement around its running mean pose (1 = as predicted).
     #[id = "motion"]
     pub motion_scale: FloatParam,
@@ -98,6 +103,7 @@ impl Default for PianistParams {
         PianistParams {
             mode: EnumParam::new("Mode", Mode::Live),
             smoothing: BoolParam::new("Smoothing", true),
+            postural_drift: BoolParam::new("Postural drift", true),
             motion_scale: FloatParam::new(
                 "Motion scale",
                 1.0,

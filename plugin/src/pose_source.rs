@@ -31,6 +31,8 @@ pub struct EngineChoice {
     pub mode: Mode,
     /// Online smoothing.
     pub smoothing: bool,
+    /// A model's postural drift (see `PianistParams::postural_drift`).
+    pub postural_drift: bool,
 }
 
 /// Builds the engine for a choice; returns it with a label for the editor (the model in use,
@@ -42,7 +44,9 @@ pub fn build(choice: EngineChoice, model_path: &str, shared: &Arc<Shared>) -> (L
         Mode::Live | Mode::Anticipation => model(model_path.trim(), shared),
     };
     let (generator, label) = generator_and_label.unwrap_or_else(|why| (procedural(), why));
-    (LiveEngine::new(generator, choice.smoothing), label)
+    let engine =
+        LiveEngine::new(generator, choice.smoothing).with_postural_drift(choice.postural_drift);
+    (engine, label)
 }
 
 /// The procedural performer's generator.
@@ -91,7 +95,12 @@ mod tests {
         let future = [FrameInput::default(); crate::score::FUTURE_FRAMES];
         for smoothing in [false, true] {
             for mode in [Mode::Live, Mode::Anticipation, Mode::Procedural] {
-                let (mut engine, label) = build(EngineChoice { mode, smoothing }, "", &shared);
+                let choice = EngineChoice {
+                    mode,
+                    smoothing,
+                    postural_drift: true,
+                };
+                let (mut engine, label) = build(choice, "", &shared);
                 let expected_label = match mode {
                     Mode::Procedural => "procedural performer",
                     _ => "embedded default model",
@@ -126,5 +135,31 @@ mod tests {
             latency_frames(Mode::Live, true),
             LIVE_FUTURE_FRAMES + SMOOTHING_FRAMES
         );
+    }
+
+    #[test]
+    fn the_drift_switch_gives_the_embedded_network_with_or_without_its_drift() {
+        let shared = Shared::new();
+        let poses = |postural_drift: bool| {
+            let choice = EngineChoice {
+                mode: Mode::Live,
+                smoothing: false,
+                postural_drift,
+            };
+            let (mut engine, _) = build(choice, "", &shared);
+            let mut frame = FrameInput::default();
+            (0..90)
+                .filter_map(|i| {
+                    frame.keys_down = Default::default();
+                    frame.keys_down.insert(48 + (i / 10 % 12) as u8);
+                    engine.push_live(&frame).map(|out| out.normalized)
+                })
+                .collect::<Vec<_>>()
+        };
+        let (drifting, alone) = (poses(true), poses(false));
+        assert_eq!(drifting.len(), alone.len());
+        assert_ne!(drifting, alone, "the embedded default drifts by default");
+        // The network alone is the network: the same input, the same poses.
+        assert_eq!(alone, poses(false));
     }
 }

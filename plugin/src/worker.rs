@@ -305,7 +305,11 @@ impl Worker {
 
     /// Builds the engine for the current mode and settings if needed.
     fn ensure_engine(&mut self, mode: Mode, smoothing: bool) {
-        let choice = EngineChoice { mode, smoothing };
+        let choice = EngineChoice {
+            mode,
+            smoothing,
+            postural_drift: self.params.postural_drift.value(),
+        };
         if self.engine.is_some() && self.engine_choice == Some(choice) {
             return;
         }

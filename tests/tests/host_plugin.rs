@@ -592,6 +592,7 @@ fn state_round_trips_through_save_and_load() {
     plugin.edit_state(|s| {
         set_param(s, "mode", json!({ "string": "anticipation" }));
         set_param(s, "smooth", json!({ "bool": false }));
+        set_param(s, "drift", json!({ "bool": false }));
         set_param(s, "motion", json!({ "f32": 1.75 }));
         set_param(s, "osc", json!({ "bool": false }));
         set_param(s, "pdc", json!({ "bool": false }));
@@ -616,6 +617,7 @@ fn state_round_trips_through_save_and_load() {
         json!({ "string": "anticipation" })
     );
     assert_eq!(second["params"]["motion"], json!({ "f32": 1.75 }));
+    assert_eq!(second["params"]["drift"], json!({ "bool": false }));
     assert_eq!(
         second["fields"]["score-path"],
         json!("\"/scores/etude.mid\"")

@@ -26,7 +26,7 @@ use pianist_core::synthesis::procedural::{perform_bodies, Style};
 use pianist_core::training::dataset::{
     image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose,
     model_body_error_mm, model_mae, procedural_recording, read_motion_for, recording_from_motion,
-    synthetic_piece, synthetic_recordings,
+    synthetic_piece, synthetic_recordings, with_training_hands, TrainingHands,
 };
 use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
@@ -320,12 +320,35 @@ struct DataArgs {
     /// `--procedural-midi`).
     #[arg(long, value_enum, value_delimiter = ',', num_args = 1.., default_value = "calm,expressive")]
     players: Vec<StyleName>,
+    /// How the procedural performer splits the notes of `--synthetic` and `--procedural-midi`
+    /// between the hands: by the file's two parts (the composer writes one per hand), or by
+    /// pitch, as it splits one-track MIDI (a live keyboard, most recorded performances),
+    /// which is what a network, seeing only the piano roll, can learn to reproduce.
+    #[arg(long, value_enum, default_value = "part")]
+    hands: HandsArg,
     /// No metric input (the paper's ablation).
     #[arg(long)]
     no_metric: bool,
 }
 
+/// `--hands`: the training performer's hand split.
+#[derive(Clone, Copy, ValueEnum)]
+enum HandsArg {
+    /// By the file's two parts, when it has them.
+    Part,
+    /// By pitch, as one-track MIDI.
+    Pitch,
+}
+
 impl DataArgs {
+    /// The training performer's hand split `--hands` asks for.
+    fn training_hands(&self) -> TrainingHands {
+        match self.hands {
+            HandsArg::Part => TrainingHands::ByPart,
+            HandsArg::Pitch => TrainingHands::ByPitch,
+        }
+    }
+
     /// The named styles `--players` asks for, in turn.
     fn player_styles(&self) -> Vec<(&'static str, Style)> {
         self.players.iter().map(|p| (p.name(), p.style())).collect()
@@ -746,7 +769,7 @@ fn load_data(
     }
     let styles = data.player_styles();
     for (k, midi) in data.procedural_midi.iter().enumerate() {
-        let piece = load_piece(midi, &options)?;
+        let piece = with_training_hands(load_piece(midi, &options)?, data.training_hands());
         let (style_name, style) = &styles[k % styles.len()];
         let (rec, norm, _) = procedural_recording(
             &format!("{} ({style_name})", midi.display()),
@@ -763,6 +786,7 @@ fn load_data(
             data.synthetic_seconds,
             data.data_seed,
             &styles,
+            data.training_hands(),
         );
         if data.no_metric {
             for r in &mut recs {

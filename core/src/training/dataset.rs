@@ -144,13 +144,41 @@ pub fn style_presets() -> Vec<(&'static str, Style)> {
     vec![("calm", Style::calm()), ("expressive", Style::expressive())]
 }
 
+/// How the procedural performer of training data knows which hand plays a note.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TrainingHands {
+    /// By the file's two parts when it has them (the composer writes one per hand): the true
+    /// hands, which a network, seeing only the piano roll, has to guess.
+    #[default]
+    ByPart,
+    /// By pitch, as the performer splits one-track MIDI (a live keyboard, most recorded
+    /// performances): a function of the notes alone, which a network can learn to reproduce.
+    ByPitch,
+}
+
+/// The piece as the performer of training data sees it: with [`TrainingHands::ByPitch`] its
+/// notes lose their tracks and channels, so the hands are split by pitch. The piano roll,
+/// the network's input, is the same either way.
+pub fn with_training_hands(mut piece: Piece, hands: TrainingHands) -> Piece {
+    if hands == TrainingHands::ByPitch {
+        for note in &mut piece.performance.notes {
+            note.track = 0;
+            note.channel = 0;
+        }
+        piece.performance.track_count = 1;
+    }
+    piece
+}
+
 /// The synthetic corpus: `count` composed pieces of `duration_s`, each played by the next of
-/// `players` (named styles, in turn; none: the [`style_presets`]), seeds from `seed`.
+/// `players` (named styles, in turn; none: the [`style_presets`]) with `hands`, seeds from
+/// `seed`.
 pub fn synthetic_recordings(
     count: usize,
     duration_s: f64,
     seed: u64,
     players: &[(&str, Style)],
+    hands: TrainingHands,
 ) -> (Vec<Recording>, Vec<Normalization>) {
     let presets = style_presets();
     let styles = if players.is_empty() {
@@ -162,7 +190,7 @@ pub fn synthetic_recordings(
     let mut norms = Vec::new();
     for k in 0..count {
         let piece_seed = seed.wrapping_mul(1000).wrapping_add(k as u64);
-        let piece = synthetic_piece(piece_seed, duration_s);
+        let piece = with_training_hands(synthetic_piece(piece_seed, duration_s), hands);
         let (style_name, style) = &styles[k % styles.len()];
         let (rec, norm, _) = procedural_recording(
             &format!("synthetic-{piece_seed}-{style_name}"),
@@ -306,12 +334,13 @@ pub fn model_body_error_mm(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::input::hands::{assign_hands, split_by_part, split_by_pitch};
 
     #[test]
     fn the_synthetic_corpus_is_played_by_the_players_asked_for_in_turn() {
         let calm = [("calm", Style::calm())];
-        let (only_calm, _) = synthetic_recordings(2, 4.0, 3, &calm);
-        let (presets, _) = synthetic_recordings(2, 4.0, 3, &[]);
+        let (only_calm, _) = synthetic_recordings(2, 4.0, 3, &calm, TrainingHands::ByPart);
+        let (presets, _) = synthetic_recordings(2, 4.0, 3, &[], TrainingHands::ByPart);
         let names = |r: &[Recording]| r.iter().map(|r| r.name.clone()).collect::<Vec<_>>();
         assert_eq!(
             names(&only_calm),
@@ -324,5 +353,34 @@ mod tests {
         // The same piece by the same player is the same motion; by another player it is not.
         assert_eq!(only_calm[0].poses, presets[0].poses);
         assert_ne!(only_calm[1].poses, presets[1].poses);
+    }
+
+    #[test]
+    fn training_hands_by_pitch_split_the_notes_as_one_track_midi_and_keep_the_roll() {
+        let piece = synthetic_piece(5, 20.0);
+        assert!(
+            split_by_part(&piece.performance.notes).is_some(),
+            "the composer writes two parts"
+        );
+        let by_part = with_training_hands(piece.clone(), TrainingHands::ByPart);
+        assert_eq!(by_part.performance.notes, piece.performance.notes);
+        let by_pitch = with_training_hands(piece.clone(), TrainingHands::ByPitch);
+        assert_eq!(
+            by_pitch.frames, piece.frames,
+            "the network's input is unchanged"
+        );
+        let notes = &by_pitch.performance.notes;
+        assert_eq!(assign_hands(notes), split_by_pitch(notes));
+        assert_ne!(
+            assign_hands(notes),
+            assign_hands(&piece.performance.notes),
+            "the pitch split differs from the parts somewhere in 20 s"
+        );
+        // And the performer then plays it differently.
+        let calm = [("calm", Style::calm())];
+        let part = synthetic_recordings(1, 20.0, 0, &calm, TrainingHands::ByPart).0;
+        let pitch = synthetic_recordings(1, 20.0, 0, &calm, TrainingHands::ByPitch).0;
+        assert_eq!(part[0].frames, pitch[0].frames);
+        assert_ne!(part[0].poses, pitch[0].poses);
     }
 }

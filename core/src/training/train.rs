@@ -820,6 +820,7 @@ mod tests {
             4.0,
             3,
             &crate::training::dataset::style_presets(),
+            crate::training::dataset::TrainingHands::ByPart,
         );
         assert!(recs.iter().all(|r| r.bodies.len() == r.frames.len()));
         let model_config = ModelConfig {
