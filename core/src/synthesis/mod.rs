@@ -3,5 +3,6 @@
 
 pub mod compose;
 pub mod drift;
+pub mod music_means;
 pub mod procedural;
 pub mod spring;

@@ -36,7 +36,10 @@
 //!    keyboard brings the head and shoulders forward, the near (left) shoulder follows both
 //!    hands. The trunk also leans into loud,
 //!    busy passages (a running mean of onset density times velocity), and each shoulder
-//!    follows its wrist's strikes.
+//!    follows its wrist's strikes. Last, the head and shoulders keep part of that motion
+//!    (`TRUNK_OWN_GAIN`) and go with the music's slow means (`TRUNK_FROM_MUSIC`,
+//!    [`crate::synthesis::music_means`]): toward the register of the last seconds, with how
+//!    many keys are held and struck; both fitted to the authors' model.
 //! 7. **Beat.** The body sways side to side, switching side on beats (at most every
 //!    `SWAY_MIN_FLIP_S`; on a slow timer when no beats are given), by [`Style::sway_px`].
 //! 8. **Head.** The nose follows the torso, and nods forward and down, a few pixels, on
@@ -77,6 +80,7 @@ use crate::input::midi::Note;
 use crate::input::time::FPS;
 use crate::skeleton::{joint, Pose, JOINT_COUNT};
 use crate::synthesis::drift::{ornstein_uhlenbeck_step, PosturalDrift};
+use crate::synthesis::music_means::{music_frame, MusicMeans, MUSIC_MEAN_COUNT};
 use crate::synthesis::spring::Spring;
 
 /// Fixed time step of the dynamics: one video frame.
@@ -117,12 +121,12 @@ pub const REFERENCE_MEAN_POSE_PX: [[f32; 2]; JOINT_COUNT] = [
 /// wider), where the calibration test checks the performer within its tolerances. Arm
 /// joints unused.
 const NEUTRAL_CORRECTION_PX: [[f32; 2]; JOINT_COUNT] = [
-    [0.3, -6.6],
-    [-0.7, -6.5],
-    [-1.2, -4.1],
+    [-0.4, -5.8],
+    [-1.0, -5.4],
+    [-1.5, -3.6],
     [0.0, 0.0],
     [0.0, 0.0],
-    [0.1, -7.4],
+    [0.3, -5.1],
     [0.0, 0.0],
     [0.0, 0.0],
 ];
@@ -192,8 +196,8 @@ const REST_OFFSET_PX: [[f32; 2]; 2] = [[30.0, 18.0], [25.0, 12.0]];
 /// the far one, as in the reference.
 const TORSO_GAIN: [f32; JOINT_COUNT] = [1.3, 1.0, 0.75, 0.0, 0.0, 1.25, 0.0, 0.0];
 
-/// The trunk joints [`TRUNK_FROM_WRISTS`] moves, in its order.
-const TRUNK_JOINTS: [usize; 4] = [
+/// The trunk joints [`TRUNK_FROM_WRISTS`] and [`TRUNK_FROM_MUSIC`] move, in their order.
+pub const TRUNK_JOINTS: [usize; 4] = [
     joint::NOSE,
     joint::NECK,
     joint::RIGHT_SHOULDER,
@@ -239,6 +243,48 @@ const TRUNK_FOLLOW_PER_LEAN: f32 = 2.75 / 0.65;
 /// the authors' model's (its best lag); the change raised the mean r from 0.434 to 0.438,
 /// measured with the trunk coupling of the time.
 const TRUNK_FOLLOW_HZ: f32 = 1.6;
+/// Share of its own motion each trunk joint (in [`TRUNK_JOINTS`] order, `[x, y]`) keeps
+/// about its neutral place, before [`TRUNK_FROM_MUSIC`] adds the music's slow means: the
+/// least-squares weight of the performer's own trunk coordinate in the fit that
+/// `examples/fit_trunk_music.rs` makes, times [`TRUNK_MUSIC_BOOST`].
+pub const TRUNK_OWN_GAIN: [[f32; 2]; 4] = [
+    [0.722, 0.754],
+    [0.662, 0.614],
+    [0.769, 0.592],
+    [0.594, 0.558],
+];
+/// How each trunk joint ([`TRUNK_JOINTS`] order, `[x, y]`) moves with the music's slow means
+/// ([`MusicMeans::values`], each less its [`MUSIC_NEUTRAL`]), px per unit, at the calm
+/// preset's lean (proportional to [`Style::lean`]): the head and shoulders go toward the
+/// register the music has been in for the last seconds and sink or rise with how many keys
+/// are held and struck. Fitted with `examples/fit_trunk_music.rs` (least squares of the
+/// authors' model's trunk coordinates on the performer's own and these six means, per
+/// performance about its mean, on the 51 ASAP performances), times [`TRUNK_MUSIC_BOOST`].
+pub const TRUNK_FROM_MUSIC: [[[f32; MUSIC_MEAN_COUNT]; 2]; 4] = [
+    [
+        [-0.435, 0.460, 0.383, 1.270, -1.228, 0.267],
+        [-0.183, 0.033, -2.607, -1.864, 0.684, -0.319],
+    ],
+    [
+        [-0.555, 0.335, -0.320, 1.238, -0.729, 0.321],
+        [-0.282, 0.135, -1.015, 0.033, -0.059, -0.091],
+    ],
+    [
+        [-0.192, 0.230, -0.295, 0.311, -0.633, 0.320],
+        [0.026, 0.045, -0.886, -0.570, 0.123, -0.176],
+    ],
+    [
+        [-0.958, 0.434, -0.371, 2.008, -0.802, 0.316],
+        [-0.542, 0.226, -1.312, 0.703, -0.255, 0.037],
+    ],
+];
+/// [`MusicMeans::values`] at which [`TRUNK_FROM_MUSIC`] moves nothing: their frame-weighted
+/// means over the 51 ASAP performances, as `fit_trunk_music` prints them.
+pub const MUSIC_NEUTRAL: [f32; MUSIC_MEAN_COUNT] = [62.189, 62.202, 2.075, 2.050, 9.760, 9.707];
+/// Factor on the least-squares gains of [`TRUNK_OWN_GAIN`] and [`TRUNK_FROM_MUSIC`]: a fit
+/// shrinks toward zero by its r; 1.3 brings the trunk's spread back (chosen with `pianist
+/// compare`, see the README's *Judging a generator*).
+pub const TRUNK_MUSIC_BOOST: f32 = 1.3;
 /// Torso displacement when both hands rest: sitting back, away from the keyboard.
 const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
 /// Torso displacement per unit of playing intensity: leaning into loud, busy passages,
@@ -630,6 +676,8 @@ pub struct ProceduralPerformer {
     frames_since_nod: u32,
     /// Running mean of onset velocities.
     velocity_mean: f32,
+    /// The music's slow means the trunk follows ([`TRUNK_FROM_MUSIC`]).
+    music: MusicMeans,
     /// Running mean of onset density times velocity (1 = [`INTENSITY_ONSETS_PER_S`] loud).
     intensity: f32,
     /// Postural drift of the head and wrists.
@@ -685,6 +733,7 @@ impl ProceduralPerformer {
             nod_hold: 0,
             frames_since_nod: u32::MAX / 2,
             velocity_mean: 64.0,
+            music: MusicMeans::default(),
             intensity: 0.0,
             drift: PosturalDrift::default(),
             depth_drift: [0.0; 2],
@@ -738,6 +787,7 @@ impl ProceduralPerformer {
                 break;
             }
         }
+        self.music.step(music_frame(frame, upcoming));
         self.advance(now, next, frame.metric)
     }
 
@@ -752,6 +802,7 @@ impl ProceduralPerformer {
                 break;
             }
         }
+        self.music.step(&music_frame(frame, upcoming).frame);
         self.advance(now, next, frame.frame.metric)
     }
 
@@ -1012,6 +1063,20 @@ impl ProceduralPerformer {
                 self.drift.offsets_px[PosturalDrift::HEAD],
             ),
         );
+        let music = self.music.values();
+        let music_share = style.lean / Style::calm().lean;
+        for (k, &j) in TRUNK_JOINTS.iter().enumerate() {
+            for c in 0..2 {
+                let follow: f32 = TRUNK_FROM_MUSIC[k][c]
+                    .iter()
+                    .zip(music.iter().zip(MUSIC_NEUTRAL))
+                    .map(|(g, (m, neutral))| g * (m - neutral))
+                    .sum();
+                let own = joints[j][c] - body.neutral_px[j][c];
+                joints[j][c] =
+                    body.neutral_px[j][c] + TRUNK_OWN_GAIN[k][c] * own + music_share * follow;
+            }
+        }
         for (h, hand) in self.hands.iter().enumerate() {
             let [s, e, w] = ARM_JOINTS[h];
             joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];
@@ -1553,14 +1618,14 @@ mod tests {
         };
         let (high, middle) = (settled(96, Hand::Right), settled(64, Hand::Right));
         // High right-hand notes lie to the image left: the neck and the near shoulder follow
-        // them there, and the head comes forward and down (TRUNK_FROM_WRISTS).
+        // them there (TRUNK_FROM_WRISTS, TRUNK_FROM_MUSIC), and the head comes forward.
         assert!(high[joint::NECK][0] + 10.0 < middle[joint::NECK][0]);
         assert!(high[joint::LEFT_SHOULDER][0] + 10.0 < middle[joint::LEFT_SHOULDER][0]);
         assert!(
-            high[joint::NOSE][1] > middle[joint::NOSE][1] + 5.0,
-            "nose y {} high vs {} middle",
-            high[joint::NOSE][1],
-            middle[joint::NOSE][1]
+            high[joint::NOSE][0] + 10.0 < middle[joint::NOSE][0],
+            "nose x {} high vs {} middle",
+            high[joint::NOSE][0],
+            middle[joint::NOSE][0]
         );
         let (low, middle) = (settled(28, Hand::Left), settled(52, Hand::Left));
         assert!(low[joint::NECK][0] > middle[joint::NECK][0] + 10.0);
@@ -1748,7 +1813,10 @@ mod tests {
 
     /// `perform` with the default style on the four example files: the mean pose of the pieces
     /// within 15 px per coordinate of the reference average, each piece's within 25 px of its
-    /// own, and every joint's spread within a factor of 2 of the reference, piece by piece.
+    /// own, and every joint's spread within a factor of 2 of the reference, piece by piece (the
+    /// head and shoulders within a factor of 2.5 below it: they keep 0.56 to 0.77 of their
+    /// own motion, `TRUNK_OWN_GAIN`, and on the slow song without words the authors' head
+    /// sways 36 px, the performer's 16).
     const SEED: u64 = 0;
 
     #[test]
@@ -1796,7 +1864,8 @@ mod tests {
                     JOINT_NAMES[j], mean[j][0], mean[j][1], ref_mean[j][0], ref_mean[j][1],
                     std[j][0], std[j][1], ref_std[j][0], ref_std[j][1],
                 );
-                if !(0.5..=2.0).contains(&ratio) {
+                let lowest = if TRUNK_JOINTS.contains(&j) { 0.4 } else { 0.5 };
+                if !(lowest..=2.0).contains(&ratio) {
                     failures.push(format!(
                         "{name} {}: spread {:.1} px vs reference {:.1} px",
                         JOINT_NAMES[j],

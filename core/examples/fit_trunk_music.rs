@@ -1,0 +1,219 @@
+//! Fits the procedural performer's `TRUNK_OWN_GAIN`, `TRUNK_FROM_MUSIC` and `MUSIC_NEUTRAL`
+//! (`core/src/synthesis/procedural.rs`) to a reference generator's motion, from statistics of
+//! that motion only: how the reference's head and shoulders go with the music's slow means
+//! ([`MusicMeans`]) over and above the performer's own trunk.
+//!
+//! Per performance every series is taken relative to its mean; then each of the reference's
+//! eight trunk coordinates is regressed on the performer's own trunk coordinate and the six
+//! means, over all frames of all performances: ordinary least squares, a 7x7 normal-equation
+//! solve (hand-written: `core` has no linear-algebra crate beyond glam's 4x4). The gains
+//! printed are the fit's times `TRUNK_MUSIC_BOOST`. One pass, on the performer's motion with
+//! the tables at rest (`TRUNK_OWN_GAIN` all 1, `TRUNK_FROM_MUSIC` all 0), as the tables in the
+//! source were fitted; refitted on the final performer the x gains come back to within 0.01,
+//! the neck's and right shoulder's y gains lower (0.37 for 0.57 and 0.59: the 3-D body's
+//! fixed bones tie the trunk's heights together). Only these sums leave the folders, as
+//! printed numbers; no frame of the reference is used for anything else. The mean pose moves
+//! with the tables; `fit_performer` then gives `NEUTRAL_CORRECTION_PX`.
+//!
+//! ```sh
+//! pianist compare ../shared/data/asap --a embedded \
+//!     --b chainer:../shared/data/skeleton-pianist-2019/model.npz --save-b ref
+//! pianist compare ../shared/data/asap --a procedural --b motion:ref --save-a performer
+//! cargo run --release --example fit_trunk_music -- ref performer ../shared/data/asap
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use pianist_core::input::frames::frames_from_notes;
+use pianist_core::input::piece::{load_piece, PieceOptions};
+use pianist_core::io::motion::read_motion_json;
+use pianist_core::skeleton::JOINT_NAMES;
+use pianist_core::synthesis::music_means::{
+    music_frame, MusicMeans, MUSIC_MEAN_COUNT, MUSIC_MEAN_NAMES,
+};
+use pianist_core::synthesis::procedural::{MUSIC_NEUTRAL, TRUNK_JOINTS, TRUNK_MUSIC_BOOST};
+
+/// Unknowns of each regression: the own coordinate and the six means.
+const N: usize = 1 + MUSIC_MEAN_COUNT;
+
+/// Every `*.json` below `dir` that is not a raw (`*.raw.json`) file.
+fn smoothed_motion_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            smoothed_motion_files(&path, out)?;
+        } else {
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name.ends_with(".json") && !name.ends_with(".raw.json") {
+                out.push(path);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A motion file's trunk coordinates per frame (`[joint x, joint y]` in `TRUNK_JOINTS` order).
+fn trunk(path: &Path) -> Result<Vec<[f64; 8]>, Box<dyn std::error::Error>> {
+    let clip = read_motion_json(path)?;
+    let mut out: Vec<[f64; 8]> = Vec::with_capacity(clip.frames.len());
+    for frame in &clip.frames {
+        if frame.all_valid() {
+            let mut row = [0.0; 8];
+            for (k, &j) in TRUNK_JOINTS.iter().enumerate() {
+                for c in 0..2 {
+                    row[2 * k + c] = f64::from(frame.pose.joints[j][c]);
+                }
+            }
+            out.push(row);
+        } else if let Some(&last) = out.last() {
+            out.push(last);
+        }
+    }
+    Ok(out)
+}
+
+/// The mean of each column.
+fn column_means<const W: usize>(rows: &[[f64; W]]) -> [f64; W] {
+    let mut m = [0.0; W];
+    for row in rows {
+        for (mc, v) in m.iter_mut().zip(row) {
+            *mc += v / rows.len() as f64;
+        }
+    }
+    m
+}
+
+/// Solves `a x = b` by Gaussian elimination with partial pivoting; `None` if singular.
+fn solve(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    for col in 0..N {
+        let pivot = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[pivot][col].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        let pivot_row = a[col];
+        for row in col + 1..N {
+            let f = a[row][col] / pivot_row[col];
+            for (v, p) in a[row][col..].iter_mut().zip(&pivot_row[col..]) {
+                *v -= f * p;
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; N];
+    for row in (0..N).rev() {
+        let tail: f64 = (row + 1..N).map(|k| a[row][k] * x[k]).sum();
+        x[row] = (b[row] - tail) / a[row][row];
+    }
+    Some(x)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let (Some(reference_dir), Some(performer_dir), Some(midi_dir)) =
+        (args.next(), args.next(), args.next())
+    else {
+        return Err(
+            "usage: fit_trunk_music REFERENCE_MOTION_DIR PERFORMER_MOTION_DIR MIDI_DIR".into(),
+        );
+    };
+    let mut files = Vec::new();
+    smoothed_motion_files(Path::new(&reference_dir), &mut files)?;
+    files.sort();
+    if files.is_empty() {
+        return Err(format!("no motion .json files below {reference_dir}").into());
+    }
+    let mut xtx = [[[0.0f64; N]; N]; 8];
+    let mut xty = [[0.0f64; N]; 8];
+    let mut music_sum = [0.0f64; MUSIC_MEAN_COUNT];
+    let (mut frames, mut pairs) = (0usize, 0usize);
+    for file in &files {
+        let relative = file.strip_prefix(&reference_dir)?;
+        let performer_file = Path::new(&performer_dir).join(relative);
+        let midi = Path::new(&midi_dir).join(relative).with_extension("mid");
+        let reference = trunk(file)?;
+        let performer =
+            trunk(&performer_file).map_err(|e| format!("{}: {e}", performer_file.display()))?;
+        let n = reference.len().min(performer.len());
+        if n < 2 {
+            continue;
+        }
+        let piece = load_piece(&midi, &PieceOptions::default())
+            .map_err(|e| format!("{}: {e}", midi.display()))?;
+        let inputs = frames_from_notes(&piece.performance.notes, &piece.beats, n);
+        let mut means = MusicMeans::default();
+        let music: Vec<[f64; MUSIC_MEAN_COUNT]> = (0..n)
+            .map(|t| {
+                means.step(music_frame(&inputs[t], &inputs[t + 1..]));
+                means.values().map(f64::from)
+            })
+            .collect();
+        pairs += 1;
+        frames += n;
+        let (mean_ref, mean_perf) = (column_means(&reference[..n]), column_means(&performer[..n]));
+        let mean_music = column_means(&music);
+        for (s, m) in music_sum.iter_mut().zip(mean_music) {
+            *s += m * n as f64;
+        }
+        for t in 0..n {
+            let m: [f64; MUSIC_MEAN_COUNT] = std::array::from_fn(|f| music[t][f] - mean_music[f]);
+            for c in 0..8 {
+                let mut x = [performer[t][c] - mean_perf[c]; N];
+                x[1..].copy_from_slice(&m);
+                let y = reference[t][c] - mean_ref[c];
+                for i in 0..N {
+                    for j in 0..N {
+                        xtx[c][i][j] += x[i] * x[j];
+                    }
+                    xty[c][i] += x[i] * y;
+                }
+            }
+        }
+    }
+    if pairs == 0 {
+        return Err("no performance long enough in both folders".into());
+    }
+    let boost = f64::from(TRUNK_MUSIC_BOOST);
+    let mut own_gain = [[0.0f64; 2]; 4];
+    let mut from_music = [[[0.0f64; MUSIC_MEAN_COUNT]; 2]; 4];
+    for c in 0..8 {
+        let x = solve(xtx[c], xty[c]).ok_or("the normal equations are singular")?;
+        own_gain[c / 2][c % 2] = boost * x[0];
+        for f in 0..MUSIC_MEAN_COUNT {
+            from_music[c / 2][c % 2][f] = boost * x[1 + f];
+        }
+    }
+    println!(
+        "{pairs} performances, {frames} frames; least squares times {boost:.2} (TRUNK_MUSIC_BOOST)"
+    );
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!("pub const TRUNK_OWN_GAIN: [[f32; 2]; 4] = [");
+    for (k, &j) in TRUNK_JOINTS.iter().enumerate() {
+        println!("    [{}], // {}", fmt(&own_gain[k]), JOINT_NAMES[j]);
+    }
+    println!("];");
+    println!("(columns: {})", MUSIC_MEAN_NAMES.join(", "));
+    println!("pub const TRUNK_FROM_MUSIC: [[[f32; MUSIC_MEAN_COUNT]; 2]; 4] = [");
+    for (k, &j) in TRUNK_JOINTS.iter().enumerate() {
+        println!("    // {}", JOINT_NAMES[j]);
+        println!(
+            "    [[{}], [{}]],",
+            fmt(&from_music[k][0]),
+            fmt(&from_music[k][1])
+        );
+    }
+    println!("];");
+    let neutral = music_sum.map(|s| s / frames as f64);
+    println!(
+        "pub const MUSIC_NEUTRAL: [f32; MUSIC_MEAN_COUNT] = [{}];",
+        fmt(&neutral)
+    );
+    println!("(in force: MUSIC_NEUTRAL {:?})", MUSIC_NEUTRAL);
+    Ok(())
+}
