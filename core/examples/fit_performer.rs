@@ -27,9 +27,13 @@
 //! cargo run --release --example fit_performer -- ref performer
 //! ```
 
-use std::path::{Path, PathBuf};
+#[path = "common/motion_files.rs"]
+mod motion_files;
+
+use std::path::Path;
 
 use glam::{DMat4, DVec4};
+use motion_files::smoothed_motion_files;
 use pianist_core::io::motion::read_motion_json;
 use pianist_core::skeleton::{joint, JOINT_COUNT, JOINT_NAMES};
 
@@ -44,22 +48,6 @@ const TRUNK: [usize; 4] = [
 /// How much earlier the performer's wrists are taken than the reference's trunk, frames: the
 /// performer's trunk follows its wrists' targets through a spring, about this much behind.
 const WRIST_LAG_FRAMES: usize = 3;
-
-/// Every `*.json` below `dir` that is not a raw (`*.raw.json`) file.
-fn smoothed_motion_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    for entry in std::fs::read_dir(dir)? {
-        let path = entry?.path();
-        if path.is_dir() {
-            smoothed_motion_files(&path, out)?;
-        } else {
-            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            if name.ends_with(".json") && !name.ends_with(".raw.json") {
-                out.push(path);
-            }
-        }
-    }
-    Ok(())
-}
 
 /// A motion file's poses as `[x, y]` per joint, invalid frames held from the last valid one.
 fn poses(path: &Path) -> Result<Vec<[[f64; 2]; JOINT_COUNT]>, Box<dyn std::error::Error>> {

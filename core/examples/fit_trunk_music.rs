@@ -22,8 +22,12 @@
 //! cargo run --release --example fit_trunk_music -- ref performer ../shared/data/asap
 //! ```
 
-use std::path::{Path, PathBuf};
+#[path = "common/motion_files.rs"]
+mod motion_files;
 
+use std::path::Path;
+
+use motion_files::smoothed_motion_files;
 use pianist_core::input::frames::frames_from_notes;
 use pianist_core::input::piece::{load_piece, PieceOptions};
 use pianist_core::io::motion::read_motion_json;
@@ -35,22 +39,6 @@ use pianist_core::synthesis::procedural::{MUSIC_NEUTRAL, TRUNK_JOINTS, TRUNK_MUS
 
 /// Unknowns of each regression: the own coordinate and the six means.
 const N: usize = 1 + MUSIC_MEAN_COUNT;
-
-/// Every `*.json` below `dir` that is not a raw (`*.raw.json`) file.
-fn smoothed_motion_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    for entry in std::fs::read_dir(dir)? {
-        let path = entry?.path();
-        if path.is_dir() {
-            smoothed_motion_files(&path, out)?;
-        } else {
-            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            if name.ends_with(".json") && !name.ends_with(".raw.json") {
-                out.push(path);
-            }
-        }
-    }
-    Ok(())
-}
 
 /// A motion file's trunk coordinates per frame (`[joint x, joint y]` in `TRUNK_JOINTS` order).
 fn trunk(path: &Path) -> Result<Vec<[f64; 8]>, Box<dyn std::error::Error>> {
