@@ -17,7 +17,10 @@
 //!    fall-board on black keys, with a slow drift of its depth; toward its own end of the
 //!    keyboard (the left hand in the bass) the wrist stays inward and the outer fingers
 //!    reach ([`wrist_pitch`]); in the image it aims at that
-//!    point's projection ([`wrist_over_key_px`]). When its next onset is known
+//!    point's projection ([`wrist_over_key_px`]), pulled at most about 5 cm off it by the
+//!    music's slow means (`WRIST_SLOW_GAIN`, `WRIST_FROM_MUSIC`, fitted to the authors'
+//!    model: the hands lean toward the register the music is in, the fingers reach their
+//!    keys). When its next onset is known
 //!    (lookahead) it moves toward it ahead of time: a free hand at once, a hand still holding
 //!    keys progressively over the last [`Style::anticipation_s`].
 //! 3. **Lift and strike.** Before a known onset the wrist lifts (more for louder notes);
@@ -55,7 +58,7 @@
 //! 11. **The 3-D body.** The trunk of the 2-D rig of rules 1-10 is lifted to the seated 3-D
 //!     body ([`crate::body::lift`], fixed bone lengths, the authors' camera); each wrist goes
 //!     where the ray of its image target meets the hand's depth over the keyboard, so a hand
-//!     over middle C has its wrist over middle C, and the elbows come from two-bone IK in 3-D
+//!     over middle C has its wrist over middle C (within the music's pull), and the elbows come from two-bone IK in 3-D
 //!     ([`crate::body::arm`], bent out to the side as at rest). The frame's pose is that
 //!     body's projection: the performer's 2-D skeleton and its 3-D body
 //!     ([`ProceduralPerformer::body`], [`perform_bodies`]) are one motion, equal to rounding.
@@ -285,6 +288,53 @@ pub const MUSIC_NEUTRAL: [f32; MUSIC_MEAN_COUNT] = [62.189, 62.202, 2.075, 2.050
 /// shrinks toward zero by its r; 1.3 brings the trunk's spread back (chosen with `pianist
 /// compare`, see the README's *Judging a generator*).
 pub const TRUNK_MUSIC_BOOST: f32 = 1.3;
+/// The wrists [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`] move, by hand `[left, right]`.
+pub const WRIST_JOINTS: [usize; 2] = [joint::LEFT_WRIST, joint::RIGHT_WRIST];
+/// Where the slow part of each wrist `[left, right]` sits on average, px: the frame-weighted
+/// mean of the performer's own over the 51 ASAP performances (the wrist tables at rest), as
+/// `fit_trunk_music` prints it, so that [`WRIST_SLOW_GAIN`] draws the wrists toward their
+/// usual place and moves their mean pose by nothing.
+pub const WRIST_SLOW_NEUTRAL_PX: [[f32; 2]; 2] = [[319.144, 398.814], [233.528, 355.968]];
+/// Time constant of the slow part of each wrist's motion ([`SlowPart`]), s.
+pub const WRIST_SLOW_TIME_S: f32 = 0.3;
+/// Share of the slow part of its own motion ([`SlowPart`] of the wrist's place over the keys,
+/// lift and strike included) each wrist `[left, right]` keeps, `[x, y]`, before
+/// [`WRIST_FROM_MUSIC`] adds the music's slow means; the faster rest (strikes, lifts, quick
+/// moves) is kept whole. The authors' model's wrists follow where the music has been for the
+/// last seconds more, and each hand's own keys less, than a hand over its keys does (its
+/// r(left wrist x, left-hand pitch) is -0.54, the performer's was -0.85): the least-squares
+/// weight of the slow part in the fit `examples/fit_trunk_music.rs` makes, times
+/// [`WRIST_MUSIC_BOOST`].
+pub const WRIST_SLOW_GAIN: [[f32; 2]; 2] = [[0.601, 0.479], [0.709, 0.465]];
+/// How each wrist (`[left, right]`, `[x, y]`) moves with the music's slow means
+/// ([`MusicMeans::values`], each less its [`MUSIC_NEUTRAL`]), px per unit, at the calm
+/// preset's amplitude (proportional to [`Style::amplitude`]): both hands go toward the
+/// register the music is in. Fitted with `examples/fit_trunk_music.rs` like
+/// [`TRUNK_FROM_MUSIC`], times [`WRIST_MUSIC_BOOST`].
+pub const WRIST_FROM_MUSIC: [[[f32; MUSIC_MEAN_COUNT]; 2]; 2] = [
+    [
+        [-2.247, 0.458, 0.455, 0.269, -0.688, -0.393],
+        [-1.078, 0.194, 0.162, 3.249, -0.385, 0.082],
+    ],
+    [
+        [-0.545, 0.006, -1.071, -0.262, -0.807, -0.908],
+        [-0.423, -0.004, -0.506, 1.724, -0.494, -0.220],
+    ],
+];
+/// Factor on the least-squares gains of [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`]: the fit
+/// shrinks toward zero by its r; 1.3, as the trunk's, brings the wrists' spread back (chosen with `pianist
+/// compare`, see the README's *Judging a generator*).
+pub const WRIST_MUSIC_BOOST: f32 = 1.3;
+/// Largest offset, px per image axis, by which [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`]
+/// move a wrist from its place over the keys it plays (a soft limit: `tanh`). 15 px is about
+/// 5 cm along the keyboard under this camera (3.9 px per semitone): the wrist may sit that
+/// far off the centre of its keys, as a player's does when the fingers reach sideways, and the
+/// keys stay under the hand. Unlimited, the wrists went up to 100 px (35 cm) off their keys;
+/// limited, the performer's mean r with the authors' model is 0.002 lower.
+const WRIST_MUSIC_LIMIT_PX: f32 = 15.0;
+/// Time constant with which a hand takes up [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`] as
+/// it starts to play, and lets them go as it goes to rest, s.
+const WRIST_MUSIC_FADE_S: f32 = 0.5;
 /// Torso displacement when both hands rest: sitting back, away from the keyboard.
 const REST_SIT_BACK_PX: [f32; 2] = [8.0, 3.0];
 /// Torso displacement per unit of playing intensity: leaning into loud, busy passages,
@@ -585,6 +635,33 @@ impl Body {
     }
 }
 
+/// The slow part of a wrist's motion in the image: two first-order stages of half
+/// [`WRIST_SLOW_TIME_S`] each (the slope never jumps). The wrist keeps its motion faster than
+/// this whole and a share of this part ([`WRIST_SLOW_GAIN`]); `examples/fit_trunk_music.rs`
+/// steps the same one over the performer's wrists to fit that share.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlowPart {
+    stages: [[f32; 2]; 2],
+}
+
+impl SlowPart {
+    /// A slow part at rest at `xy`.
+    pub fn at(xy: [f32; 2]) -> Self {
+        SlowPart { stages: [xy; 2] }
+    }
+
+    /// Advances one frame with the series' value `xy` and gives the slow part.
+    pub fn step(&mut self, xy: [f32; 2]) -> [f32; 2] {
+        let rate = (FRAME_DT_S / (0.5 * WRIST_SLOW_TIME_S)).min(1.0);
+        let [first, second] = &mut self.stages;
+        for c in 0..2 {
+            first[c] += rate * (xy[c] - first[c]);
+            second[c] += rate * (first[c] - second[c]);
+        }
+        *second
+    }
+}
+
 /// A hand's motion state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct HandState {
@@ -608,6 +685,11 @@ struct HandState {
     press_frames: u8,
     /// Depth of the current strike, px.
     press_depth_px: f32,
+    /// The slow part of the wrist's own motion ([`WRIST_SLOW_GAIN`]).
+    slow_wrist: SlowPart,
+    /// How far the hand has taken up [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`], 0 (at
+    /// rest) to 1 (playing).
+    music_share: f32,
 }
 
 /// What one hand does in the current frame.
@@ -713,6 +795,8 @@ impl ProceduralPerformer {
             trunk_follow: Spring::at(sub(body.rest_wrist_px[h], NEUTRAL_WRIST_PX[h])),
             press_frames: 0,
             press_depth_px: 0.0,
+            slow_wrist: SlowPart::at(body.rest_wrist_px[h]),
+            music_share: 0.0,
         };
         ProceduralPerformer {
             style: style.sanitized(),
@@ -1077,10 +1161,28 @@ impl ProceduralPerformer {
                     body.neutral_px[j][c] + TRUNK_OWN_GAIN[k][c] * own + music_share * follow;
             }
         }
-        for (h, hand) in self.hands.iter().enumerate() {
+        let wrist_music_share = style.amplitude / Style::calm().amplitude;
+        for (h, hand) in self.hands.iter_mut().enumerate() {
             let [s, e, w] = ARM_JOINTS[h];
             joints[s][1] += SHOULDER_LIFT_SHARE * hand.lift.pos[1];
-            let wrist_target = add(hand.wrist.pos, hand.lift.pos);
+            let own_target = add(hand.wrist.pos, hand.lift.pos);
+            let slow = hand.slow_wrist.step(own_target);
+            let playing_share = if hand.resting { 0.0 } else { 1.0 };
+            hand.music_share +=
+                (playing_share - hand.music_share) * (FRAME_DT_S / WRIST_MUSIC_FADE_S).min(1.0);
+            let mut wrist_target = own_target;
+            for c in 0..2 {
+                let follow: f32 = WRIST_FROM_MUSIC[h][c]
+                    .iter()
+                    .zip(music.iter().zip(MUSIC_NEUTRAL))
+                    .map(|(g, (m, neutral))| g * (m - neutral))
+                    .sum();
+                let slow_dropped =
+                    (1.0 - WRIST_SLOW_GAIN[h][c]) * (slow[c] - WRIST_SLOW_NEUTRAL_PX[h][c]);
+                let off_px = wrist_music_share * follow - slow_dropped;
+                let limit_px = WRIST_MUSIC_LIMIT_PX;
+                wrist_target[c] += hand.music_share * limit_px * (off_px / limit_px).tanh();
+            }
             self.wrist_target_px[h] = wrist_target;
             let (elbow, wrist) = two_link_ik(joints[s], wrist_target, body.arm_px[h]);
             joints[e] = elbow;
@@ -1383,9 +1485,11 @@ mod tests {
         };
         for (k, pitch) in [60u8, 61, 84].into_iter().enumerate() {
             let wrist = mean(k, joint3::RIGHT_WRIST);
+            // Within the music's pull of the key: `WRIST_MUSIC_LIMIT_PX` per image axis,
+            // about 5 cm along the keys, up to 7 cm with the image height's share.
             let off_m = wrist[0] - key_centre_x_m(pitch);
             assert!(
-                off_m.abs() < 0.012,
+                off_m.abs() < 0.075,
                 "right wrist over {pitch}: {off_m} m off"
             );
             let hand = mean(k, joint3::RIGHT_HAND);
@@ -1399,12 +1503,13 @@ mod tests {
             let wrist_place_m = keyboard_x_m(wrist_pitch(Hand::Left, 48.0));
             let off_m = left[0] - wrist_place_m;
             assert!(
-                off_m.abs() < 0.012,
+                off_m.abs() < 0.065,
                 "left wrist over its place for C3: {off_m} m off"
             );
+            // Its place is 2 to 9 cm inward; the music's pull moves it up to about 5 cm.
             let inward_m = left[0] - key_centre_x_m(48);
             assert!(
-                (0.02..0.09).contains(&inward_m),
+                (-0.04..0.14).contains(&inward_m),
                 "left wrist {inward_m} m inward of C3"
             );
         }
@@ -1480,15 +1585,48 @@ mod tests {
             high[1][0]
         );
         assert!(low[0][1] > high[0][1] && low[1][1] > high[1][1]);
-        // Each wrist sits near the mapped key position.
+        // Each wrist sits near the mapped key position, within the music's pull.
+        let near_px = 25.0 + WRIST_MUSIC_LIMIT_PX * std::f32::consts::SQRT_2;
         for (w, hand, pitch) in [(low[0], Hand::Left, 36.0), (high[1], Hand::Right, 84.0)] {
             assert!(
-                dist(w, wrist_over_key_px(hand, pitch)) < 25.0,
+                dist(w, wrist_over_key_px(hand, pitch)) < near_px,
                 "{hand:?} at {w:?}"
             );
         }
         // The right hand is to the image left of the left hand.
         assert!(low[1][0] < low[0][0]);
+    }
+
+    #[test]
+    fn a_wrist_goes_toward_the_register_the_music_is_in_within_its_limit() {
+        // The left hand holds C3 while the right hand holds C4 or C6: the music's register
+        // (the mean of both) is an octave higher with C6, and the left wrist follows it to
+        // the image left (WRIST_FROM_MUSIC), by less than its limit.
+        let with_low = held_wrists(48, 60, 4.0)[0];
+        let with_high = held_wrists(48, 84, 4.0)[0];
+        let moved_px = with_high[0] - with_low[0];
+        assert!(
+            (-2.0 * WRIST_MUSIC_LIMIT_PX..-4.0).contains(&moved_px),
+            "left wrist moved {moved_px} px"
+        );
+    }
+
+    #[test]
+    fn the_slow_part_follows_a_step_in_about_its_time_without_a_jump() {
+        let mut part = SlowPart::at([0.0, 10.0]);
+        let first = part.step([30.0, 10.0]);
+        assert!(first[0] < 0.1 * 30.0 && first[1] == 10.0, "{first:?}");
+        let after_s = |s: f32| (s * FPS as f32) as usize;
+        let mut at = first;
+        for _ in 1..after_s(WRIST_SLOW_TIME_S) {
+            at = part.step([30.0, 10.0]);
+        }
+        // Two stages of half the time each: about 60 % of the step after the time constant.
+        assert!((12.0..24.0).contains(&at[0]), "{at:?}");
+        for _ in 0..after_s(5.0 * WRIST_SLOW_TIME_S) {
+            at = part.step([30.0, 10.0]);
+        }
+        assert!((at[0] - 30.0).abs() < 0.5, "{at:?}");
     }
 
     #[test]
