@@ -58,7 +58,8 @@
 //! 11. **The 3-D body.** The trunk of the 2-D rig of rules 1-10 is lifted to the seated 3-D
 //!     body ([`crate::body::lift`], fixed bone lengths, the authors' camera); each wrist goes
 //!     where the ray of its image target meets the hand's depth over the keyboard, so a hand
-//!     over middle C has its wrist over middle C (within the music's pull), and the elbows come from two-bone IK in 3-D
+//!     over middle C has its wrist over middle C (within the music's pull), and the elbows
+//!     come from two-bone IK in 3-D
 //!     ([`crate::body::arm`], bent out to the side as at rest). The frame's pose is that
 //!     body's projection: the performer's 2-D skeleton and its 3-D body
 //!     ([`ProceduralPerformer::body`], [`perform_bodies`]) are one motion, equal to rounding.
@@ -322,15 +323,16 @@ pub const WRIST_FROM_MUSIC: [[[f32; MUSIC_MEAN_COUNT]; 2]; 2] = [
     ],
 ];
 /// Factor on the least-squares gains of [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`]: the fit
-/// shrinks toward zero by its r; 1.3, as the trunk's, brings the wrists' spread back (chosen with `pianist
-/// compare`, see the README's *Judging a generator*).
+/// shrinks toward zero by its r; 1.3, as the trunk's, brings the wrists' spread back (chosen
+/// with `pianist compare`, see the README's *Judging a generator*: 1.1 left a spread of 0.77,
+/// 1.5 swung the elbows to twice the reference's).
 pub const WRIST_MUSIC_BOOST: f32 = 1.3;
 /// Largest offset, px per image axis, by which [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`]
 /// move a wrist from its place over the keys it plays (a soft limit: `tanh`). 15 px is about
 /// 5 cm along the keyboard under this camera (3.9 px per semitone): the wrist may sit that
 /// far off the centre of its keys, as a player's does when the fingers reach sideways, and the
 /// keys stay under the hand. Unlimited, the wrists went up to 100 px (35 cm) off their keys;
-/// limited, the performer's mean r with the authors' model is 0.002 lower.
+/// limited, the performer's mean r with the authors' model is 0.003 lower (0.503).
 const WRIST_MUSIC_LIMIT_PX: f32 = 15.0;
 /// Time constant with which a hand takes up [`WRIST_SLOW_GAIN`] and [`WRIST_FROM_MUSIC`] as
 /// it starts to play, and lets them go as it goes to rest, s.
