@@ -106,7 +106,7 @@ impl Pose {
 pub enum CoordFrame {
     /// Per-piece normalized: mean centroid at the origin, x and y variances summing to 1.
     /// One unit is the generating model's [`ImagePlane::scale_px`] pixels, which differs
-    /// between models (the embedded default's 120.93, the authors' 85.51): two models'
+    /// between models (the embedded default's 120.87, the authors' 85.51): two models'
     /// normalized poses are not in the same units until each goes through its own plane.
     Normalized,
     /// Pixels on the image plane (x right, y down).
