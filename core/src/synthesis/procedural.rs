@@ -1153,11 +1153,7 @@ impl ProceduralPerformer {
         let music_share = style.lean / Style::calm().lean;
         for (k, &j) in TRUNK_JOINTS.iter().enumerate() {
             for c in 0..2 {
-                let follow: f32 = TRUNK_FROM_MUSIC[k][c]
-                    .iter()
-                    .zip(music.iter().zip(MUSIC_NEUTRAL))
-                    .map(|(g, (m, neutral))| g * (m - neutral))
-                    .sum();
+                let follow = music_follow_px(&TRUNK_FROM_MUSIC[k][c], &music);
                 let own = joints[j][c] - body.neutral_px[j][c];
                 joints[j][c] =
                     body.neutral_px[j][c] + TRUNK_OWN_GAIN[k][c] * own + music_share * follow;
@@ -1174,16 +1170,13 @@ impl ProceduralPerformer {
                 (playing_share - hand.music_share) * (FRAME_DT_S / WRIST_MUSIC_FADE_S).min(1.0);
             let mut wrist_target = own_target;
             for c in 0..2 {
-                let follow: f32 = WRIST_FROM_MUSIC[h][c]
-                    .iter()
-                    .zip(music.iter().zip(MUSIC_NEUTRAL))
-                    .map(|(g, (m, neutral))| g * (m - neutral))
-                    .sum();
+                let follow = music_follow_px(&WRIST_FROM_MUSIC[h][c], &music);
                 let slow_dropped =
                     (1.0 - WRIST_SLOW_GAIN[h][c]) * (slow[c] - WRIST_SLOW_NEUTRAL_PX[h][c]);
                 let off_px = wrist_music_share * follow - slow_dropped;
-                let limit_px = WRIST_MUSIC_LIMIT_PX;
-                wrist_target[c] += hand.music_share * limit_px * (off_px / limit_px).tanh();
+                wrist_target[c] += hand.music_share
+                    * WRIST_MUSIC_LIMIT_PX
+                    * (off_px / WRIST_MUSIC_LIMIT_PX).tanh();
             }
             self.wrist_target_px[h] = wrist_target;
             let (elbow, wrist) = two_link_ik(joints[s], wrist_target, body.arm_px[h]);
@@ -1195,6 +1188,16 @@ impl ProceduralPerformer {
         }
         Pose { joints }
     }
+}
+
+/// How far one coordinate moves with the music's slow means, px: `gains` (a row of
+/// [`TRUNK_FROM_MUSIC`] or [`WRIST_FROM_MUSIC`]) times each mean less its [`MUSIC_NEUTRAL`].
+fn music_follow_px(gains: &[f32; MUSIC_MEAN_COUNT], music: &[f32; MUSIC_MEAN_COUNT]) -> f32 {
+    gains
+        .iter()
+        .zip(music.iter().zip(MUSIC_NEUTRAL))
+        .map(|(g, (m, neutral))| g * (m - neutral))
+        .sum()
 }
 
 /// Each hand's keys, strikes and loudest velocity in a frame.
