@@ -3,11 +3,12 @@
 `pianist generate --body3d` gives the model's body: a 2-D model's skeleton lifted to the
 seated body, a 3-D model's own fitted body; `embedded` there is the embedded 3-D model, so
 pass `embedded-2d` for the embedded 2-D model lifted (the README's 41.1 mm) and `embedded-3d`
-(or `embedded`) for the 3-D model. The performer (calm, seed 1) makes its body directly.
+(or `embedded`) for the 3-D model. The performer (seed 1; `--style NAME` first picks its
+style, by default `calm`, as `pianist generate`) makes its body directly.
 Prints the mean joint distance in mm over all frames, and the same for the performer's own
 mean 3-D pose per file (a statue), per joint too.
 
-    python3 scripts/heldout3d.py target/release/pianist embedded-2d \
+    python3 scripts/heldout3d.py [--style default] target/release/pianist embedded-2d \
         $(find ../shared/data/asap -name '*.mid' ! -name midi_score.mid | sort | awk 'NR%10==1')
 
 Needs numpy.
@@ -30,15 +31,19 @@ def body(pianist, midi, out, *generator):
 
 
 def main():
-    if len(sys.argv) < 4:
-        sys.exit("usage: heldout3d.py PIANIST MODEL MIDI...")
-    pianist, model, midis = sys.argv[1], sys.argv[2], sys.argv[3:]
+    args = sys.argv[1:]
+    style = "calm"
+    if args[:1] == ["--style"] and len(args) > 1:
+        style, args = args[1], args[2:]
+    if len(args) < 3:
+        sys.exit("usage: heldout3d.py [--style calm|default|expressive] PIANIST MODEL MIDI...")
+    pianist, model, midis = args[0], args[1], args[2:]
     error_sum, statue_sum, frames = 0.0, 0.0, 0
     with tempfile.TemporaryDirectory() as tmp:
         for i, midi in enumerate(midis):
             a, names = body(pianist, midi, os.path.join(tmp, f"a{i}.json"), "--model", model)
             b, _ = body(pianist, midi, os.path.join(tmp, f"b{i}.json"),
-                        "--generator", "procedural")
+                        "--generator", "procedural", "--style", style)
             n = min(len(a), len(b))
             a, b = a[:n], b[:n]
             error_sum = error_sum + np.linalg.norm(a - b, axis=2).sum(0)
@@ -46,7 +51,8 @@ def main():
             frames += n
     error_mm = error_sum / frames * 1000
     statue_mm = statue_sum / frames * 1000
-    print(f"{len(midis)} files, {frames} frames: mean joint error {error_mm.mean():.1f} mm "
+    print(f"{len(midis)} files, {frames} frames, the {style} performer: mean joint error "
+          f"{error_mm.mean():.1f} mm "
           f"(the performer's mean pose: {statue_mm.mean():.1f} mm)")
     print(" ".join(f"{n}:{e:.0f}/{s:.0f}" for n, e, s in zip(names, error_mm, statue_mm)))
 

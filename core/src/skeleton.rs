@@ -104,8 +104,9 @@ impl Pose {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum CoordFrame {
-    /// Per-piece normalized: mean centroid at the origin, x and y variances summing to 1.
-    /// One unit is the generating model's [`ImagePlane::scale_px`] pixels, which differs
+    /// Normalized as the generating model's training data: per piece as the paper (mean
+    /// centroid at the origin, x and y variances summing to 1), or for a model trained on the
+    /// procedural performer one normalization over its corpus. One unit is the generating model's [`ImagePlane::scale_px`] pixels, which differs
     /// between models (the embedded default's 120.87, the authors' 85.51): two models'
     /// normalized poses are not in the same units until each goes through its own plane.
     Normalized,
@@ -231,6 +232,16 @@ impl Normalization {
         for xy in out.joints.iter_mut() {
             xy[0] = (xy[0] - self.center_x) / self.scale;
             xy[1] = (xy[1] - self.center_y) / self.scale;
+        }
+        out
+    }
+
+    /// A normalized pose mapped back to the source frame ([`Normalization::apply`] undone).
+    pub fn undo(&self, pose: &Pose) -> Pose {
+        let mut out = *pose;
+        for xy in out.joints.iter_mut() {
+            xy[0] = xy[0] * self.scale + self.center_x;
+            xy[1] = xy[1] * self.scale + self.center_y;
         }
         out
     }

@@ -26,7 +26,8 @@ use pianist_core::synthesis::procedural::{perform_bodies, Style};
 use pianist_core::training::dataset::{
     image_plane_from, mean_absolute_error, mean_body, mean_joint_error_mm, mean_pose,
     model_body_error_mm, model_mae, procedural_recording, read_motion_for, recording_from_motion,
-    synthetic_piece, synthetic_recordings, with_training_hands, TrainingHands,
+    share_one_normalization, synthetic_piece, synthetic_recordings, with_training_hands,
+    TrainingHands,
 };
 use pianist_core::training::train::{
     train, write_loss_csv, EpochRecord, MetricModeSetting, Recording, TrainConfig, TrainEvent,
@@ -59,7 +60,7 @@ enum GeneratorKind {
 /// What a trained network outputs (`pianist train --output`).
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum OutputArg {
-    /// The paper's 2-D skeleton in per-piece normalized image coordinates.
+    /// The paper's 2-D skeleton in normalized image coordinates.
     Image2d,
     /// The seated 3-D body's 8 skeleton joints in metres (trained on the procedural
     /// performer's bodies; not on --recording motion files, which are 2-D).
@@ -79,7 +80,7 @@ impl OutputArg {
 enum Coords {
     /// Pixels on the model's 720x480 image plane (x right, y down).
     Pixels,
-    /// Per-piece normalized coordinates (what the network outputs).
+    /// The model's normalized coordinates (what the network outputs).
     Normalized,
 }
 
@@ -329,6 +330,11 @@ struct DataArgs {
     /// No metric input (the paper's ablation).
     #[arg(long)]
     no_metric: bool,
+    /// Normalize each procedural piece on its own, as the paper normalizes each video (by
+    /// default the performer's pieces, all filmed by one camera, share one normalization, so
+    /// a piece's own lean and reach stay in its targets).
+    #[arg(long)]
+    per_piece_normalization: bool,
 }
 
 /// `--hands`: the training performer's hand split.
@@ -767,6 +773,7 @@ fn load_data(
         recordings.push(rec);
         norms.push(norm);
     }
+    let first_procedural = recordings.len();
     let styles = data.player_styles();
     for (k, midi) in data.procedural_midi.iter().enumerate() {
         let piece = with_training_hands(load_piece(midi, &options)?, data.training_hands());
@@ -797,6 +804,12 @@ fn load_data(
         }
         recordings.append(&mut recs);
         norms.append(&mut n);
+    }
+    if !data.per_piece_normalization {
+        share_one_normalization(
+            &mut recordings[first_procedural..],
+            &mut norms[first_procedural..],
+        );
     }
     if recordings.is_empty() {
         bail!("no training data: give --recording MIDI=MOTION, --procedural-midi MIDI or --synthetic N");

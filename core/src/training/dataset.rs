@@ -204,6 +204,27 @@ pub fn synthetic_recordings(
     (recordings, norms)
 }
 
+/// Gives procedural recordings, which one camera films, one normalization, the mean of their
+/// own (`norms`, updated), instead of the paper's per piece. The paper centres and scales each
+/// video on its own because every video has its own camera; done to the performer's pieces it
+/// would take away where a whole piece sits (a trunk leaning toward a high piece's register
+/// for all of it, wrists kept over the treble), which is what a network should learn from the
+/// notes.
+pub fn share_one_normalization(recordings: &mut [Recording], norms: &mut [Normalization]) {
+    let plane = image_plane_from(norms);
+    let shared = Normalization {
+        center_x: plane.center_x_px,
+        center_y: plane.center_y_px,
+        scale: plane.scale_px,
+    };
+    for (recording, norm) in recordings.iter_mut().zip(norms.iter_mut()) {
+        for pose in &mut recording.poses {
+            *pose = shared.apply(&norm.undo(pose));
+        }
+        *norm = shared;
+    }
+}
+
 /// The image plane a trained model maps to: the mean of its training pieces' normalizations.
 pub fn image_plane_from(norms: &[Normalization]) -> ImagePlane {
     if norms.is_empty() {
@@ -382,5 +403,44 @@ mod tests {
         let pitch = synthetic_recordings(1, 20.0, 0, &calm, TrainingHands::ByPitch).0;
         assert_eq!(part[0].frames, pitch[0].frames);
         assert_ne!(part[0].poses, pitch[0].poses);
+    }
+
+    #[test]
+    fn one_shared_normalization_keeps_where_each_piece_sits() {
+        let calm = [("calm", Style::calm())];
+        let (mut recordings, mut norms) =
+            synthetic_recordings(3, 6.0, 11, &calm, TrainingHands::ByPitch);
+        let pixels: Vec<Vec<Pose>> = recordings
+            .iter()
+            .zip(&norms)
+            .map(|(r, n)| r.poses.iter().map(|p| n.undo(p)).collect())
+            .collect();
+        let centroid_x = |poses: &[Pose]| {
+            let sum: f32 = poses.iter().flat_map(|p| p.joints.map(|xy| xy[0])).sum();
+            sum / (poses.len() * JOINT_COUNT) as f32
+        };
+        for r in &recordings {
+            assert!(centroid_x(&r.poses).abs() < 1e-4, "per piece: centred each");
+        }
+        let plane = image_plane_from(&norms);
+        share_one_normalization(&mut recordings, &mut norms);
+        assert!(norms.windows(2).all(|w| w[0] == w[1]));
+        assert_eq!(image_plane_from(&norms).scale_px, plane.scale_px);
+        for ((r, n), px) in recordings.iter().zip(&norms).zip(&pixels) {
+            // Each piece's pixels come back through the shared normalization, and its centroid
+            // keeps its place relative to the corpus's.
+            for (pose, original) in r.poses.iter().zip(px) {
+                for (a, b) in n.undo(pose).joints.iter().zip(&original.joints) {
+                    assert!((a[0] - b[0]).abs() < 1e-3 && (a[1] - b[1]).abs() < 1e-3);
+                }
+            }
+            let expected = (centroid_x(px) - plane.center_x_px) / plane.scale_px;
+            assert!((centroid_x(&r.poses) - expected).abs() < 1e-4);
+        }
+        let placed: Vec<f32> = recordings.iter().map(|r| centroid_x(&r.poses)).collect();
+        assert!(
+            placed.iter().any(|c| c.abs() > 1e-3),
+            "the pieces sit in different places: {placed:?}"
+        );
     }
 }

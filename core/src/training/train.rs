@@ -42,7 +42,8 @@ pub struct Recording {
     pub name: String,
     /// Per-frame inputs.
     pub frames: Vec<FrameInput>,
-    /// Target poses, per-piece normalized, one per frame.
+    /// Target poses, normalized (per piece, or one normalization for a procedural corpus), one
+    /// per frame.
     pub poses: Vec<Pose>,
     /// Which joints of each frame are present and confident.
     pub valid: Vec<[bool; JOINT_COUNT]>,

@@ -35,7 +35,7 @@
 //! | `format` | string | Always `"skeleton-pianist-motion"`. |
 //! | `version` | integer | Schema version, `1`. Readers reject other versions. |
 //! | `fps` | number | Video frames per second (30). |
-//! | `coords` | `"pixels"` or `"normalized"` | Pixels on the image plane (x right, y down), or per-piece normalized coordinates (mean centroid at the origin, x and y variances summing to 1). |
+//! | `coords` | `"pixels"` or `"normalized"` | Pixels on the image plane (x right, y down), or the model's normalized coordinates (the paper's per piece: mean centroid at the origin, x and y variances summing to 1; one over the corpus for a model trained on the procedural performer). |
 //! | `image_plane` | object, optional | Canvas and mapping from normalized to pixel coordinates: `pixel = value * scale_px + center_px`, canvas `width_px` x `height_px`. Written when known. |
 //! | `joints` | 8 strings | Joint names in OpenPose order: the order of each frame's `joints`. |
 //! | `limbs` | 7 `[parent, child]` pairs | Joint indices of the limbs, for drawing. Optional when reading; checked when present. |
@@ -108,7 +108,7 @@ pub const DEFAULT_MIN_CONFIDENCE: f32 = 0.05;
 pub struct MotionClip {
     /// Video frames per second of `MotionFrame::index` (30 for everything this project makes).
     pub fps: f64,
-    /// Whether poses are pixels or per-piece normalized coordinates.
+    /// Whether poses are pixels or normalized coordinates.
     pub coords: CoordFrame,
     /// The canvas and normalized-to-pixel mapping, when known.
     pub image_plane: Option<ImagePlane>,
