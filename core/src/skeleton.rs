@@ -106,9 +106,10 @@ impl Pose {
 pub enum CoordFrame {
     /// Normalized as the generating model's training data: per piece as the paper (mean
     /// centroid at the origin, x and y variances summing to 1), or for a model trained on the
-    /// procedural performer one normalization over its corpus. One unit is the generating model's [`ImagePlane::scale_px`] pixels, which differs
-    /// between models (the embedded default's 120.87, the authors' 85.51): two models'
-    /// normalized poses are not in the same units until each goes through its own plane.
+    /// procedural performer one normalization over its corpus. One unit is the generating
+    /// model's [`ImagePlane::scale_px`] pixels, which differs between models (the embedded
+    /// default's 120.87, the authors' 85.51): two models' normalized poses are not in the same
+    /// units until each goes through its own plane.
     Normalized,
     /// Pixels on the image plane (x right, y down).
     #[default]
