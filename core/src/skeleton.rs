@@ -237,14 +237,15 @@ impl Normalization {
         out
     }
 
-    /// A normalized pose mapped back to the source frame ([`Normalization::apply`] undone).
-    pub fn undo(&self, pose: &Pose) -> Pose {
-        let mut out = *pose;
-        for xy in out.joints.iter_mut() {
-            xy[0] = xy[0] * self.scale + self.center_x;
-            xy[1] = xy[1] * self.scale + self.center_y;
+    /// The image plane (on the default canvas) that maps this normalization's coordinates
+    /// back to its source frame: [`ImagePlane::to_pixels`] undoes [`Normalization::apply`].
+    pub fn image_plane(&self) -> ImagePlane {
+        ImagePlane {
+            center_x_px: self.center_x,
+            center_y_px: self.center_y,
+            scale_px: self.scale,
+            ..ImagePlane::default()
         }
-        out
     }
 }
 

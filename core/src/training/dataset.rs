@@ -218,8 +218,9 @@ pub fn share_one_normalization(recordings: &mut [Recording], norms: &mut [Normal
         scale: plane.scale_px,
     };
     for (recording, norm) in recordings.iter_mut().zip(norms.iter_mut()) {
+        let own = norm.image_plane();
         for pose in &mut recording.poses {
-            *pose = shared.apply(&norm.undo(pose));
+            *pose = plane.to_normalized(&own.to_pixels(pose));
         }
         *norm = shared;
     }
@@ -413,7 +414,12 @@ mod tests {
         let pixels: Vec<Vec<Pose>> = recordings
             .iter()
             .zip(&norms)
-            .map(|(r, n)| r.poses.iter().map(|p| n.undo(p)).collect())
+            .map(|(r, n)| {
+                r.poses
+                    .iter()
+                    .map(|p| n.image_plane().to_pixels(p))
+                    .collect()
+            })
             .collect();
         let centroid_x = |poses: &[Pose]| {
             let sum: f32 = poses.iter().flat_map(|p| p.joints.map(|xy| xy[0])).sum();
@@ -430,7 +436,8 @@ mod tests {
             // Each piece's pixels come back through the shared normalization, and its centroid
             // keeps its place relative to the corpus's.
             for (pose, original) in r.poses.iter().zip(px) {
-                for (a, b) in n.undo(pose).joints.iter().zip(&original.joints) {
+                let back = n.image_plane().to_pixels(pose);
+                for (a, b) in back.joints.iter().zip(&original.joints) {
                     assert!((a[0] - b[0]).abs() < 1e-3 && (a[1] - b[1]).abs() < 1e-3);
                 }
             }
