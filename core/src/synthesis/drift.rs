@@ -1,4 +1,4 @@
-//! Postural drift: the slow wander of a seated player's head and wrists that no note explains.
+//! Postural drift: the quick, small wander of a player's head and wrists that no note explains.
 //!
 //! The procedural performer moves its head and wrist targets by it, and a network trained on
 //! that performer gets it back at generation ([`OutputDrift`]): a network fitted with L1 can
@@ -20,7 +20,15 @@ use crate::synthesis::spring::Spring;
 /// further from the authors' model, 3 px left them still in 3 % of frames). The torso has
 /// none: a wander of its own, unrelated to the music, was what most set the performer apart
 /// from the authors' model (dropping the torso's 4 px raised the mean r from 0.38 to 0.42).
-pub const DRIFT: [(f32, f32); 2] = [(1.0, 1.2), (4.0, 0.45)];
+///
+/// The time constants are fitted to the authors' model's joint speed: its nose moves 2.2 px a
+/// frame on the ASAP performances, the performer's a fifth of that, and its wrists never
+/// rest. A quick wander (head 3 px over 0.25 s, was 1 px over 1.2 s; wrists over 0.08 s, was
+/// 0.45 s, which the wrist spring smooths) moves as much with less slow offset: on the 51
+/// ASAP performances the performer's speed ratio went from 0.83 to 0.97 at the same MAE
+/// ratio and r. Part of what it matches is the keypoint jitter of the video the authors'
+/// model learnt from, part the small quick motion of a real player's head and hands.
+pub const DRIFT: [(f32, f32); 2] = [(3.0, 0.25), (4.0, 0.08)];
 
 /// Share of a wrist's drift its elbow takes in [`OutputDrift`]: the forearm swings with the
 /// wrist, so its length in the image changes less than the wrist moves.
@@ -146,16 +154,23 @@ mod tests {
             (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32).sqrt()
                 * ImagePlane::default().scale_px
         };
+        let [(head_px, _), (wrist_px, _)] = DRIFT;
         for axis in 0..2 {
             let head = std(joint::NOSE, axis);
-            assert!((0.7..1.3).contains(&head), "head {head} px");
+            assert!(
+                (0.8 * head_px..1.2 * head_px).contains(&head),
+                "head {head} px"
+            );
             for (wrist, elbow) in [
                 (joint::LEFT_WRIST, joint::LEFT_ELBOW),
                 (joint::RIGHT_WRIST, joint::RIGHT_ELBOW),
             ] {
                 let (w, e) = (std(wrist, axis), std(elbow, axis));
-                // The spring keeps most of the slow wander.
-                assert!((3.0..4.6).contains(&w), "wrist {w} px");
+                // The spring smooths the quick wander and keeps most of it.
+                assert!(
+                    (0.6 * wrist_px..1.1 * wrist_px).contains(&w),
+                    "wrist {w} px"
+                );
                 assert!(
                     (e / w - ELBOW_SHARE).abs() < 1e-3,
                     "elbow {e} px, wrist {w} px"
@@ -165,14 +180,15 @@ mod tests {
                 assert_eq!(std(j, axis), 0.0);
             }
         }
-        // A slow wander, not jitter: a wrist moves well under a pixel a frame.
+        // Quick but smooth: a wrist moves about a pixel a frame, under the 1.6 px of the
+        // authors' model's right wrist on the ASAP performances.
         let x: Vec<f32> = poses
             .iter()
             .map(|p| p.joints[joint::RIGHT_WRIST][0])
             .collect();
         let step_px = x.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f32>() / frames as f32
             * ImagePlane::default().scale_px;
-        assert!((0.05..0.6).contains(&step_px), "{step_px} px a frame");
+        assert!((0.4..1.4).contains(&step_px), "{step_px} px a frame");
     }
 
     #[test]
