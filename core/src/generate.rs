@@ -398,11 +398,14 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(raw(&model, &none), network);
-        // Only the head, elbows and wrists wander, by a few pixels.
+        // The head, elbows and wrists wander by a few pixels, the shoulder girdle side to
+        // side only and as one.
         let plane = model.image_plane();
         for (d, n) in drifted.iter().zip(&network) {
+            let sway = d.joints[joint::NECK][0] - n.joints[joint::NECK][0];
             for j in [joint::NECK, joint::RIGHT_SHOULDER, joint::LEFT_SHOULDER] {
-                assert_eq!(d.joints[j], n.joints[j]);
+                assert_eq!(d.joints[j][1], n.joints[j][1]);
+                assert!((d.joints[j][0] - n.joints[j][0] - sway).abs() < 1e-6);
             }
             let px = d.max_abs_diff(n) * plane.scale_px;
             assert!(px < 20.0, "{px} px");

@@ -345,6 +345,11 @@ fn bad_training_options_are_refused_before_any_work_and_write_no_model() {
         ("--batch-size", "0", "--batch-size 0"),
         ("--learning-rate", "NaN", "--learning-rate NaN"),
         ("--learning-rate", "-0.001", "--learning-rate -0.001"),
+        (
+            "--average-epochs",
+            "2",
+            "--average-epochs 2: expected at most --epochs (1)",
+        ),
         ("--synthetic-seconds", "0", "--synthetic-seconds 0"),
         (
             "--synthetic-seconds",

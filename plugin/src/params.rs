@@ -54,9 +54,9 @@ pub struct PianistParams {
     /// Online smoothing of the joints (adds its delay to the live latency).
     #[id = "smooth"]
     pub smoothing: BoolParam,
-    /// Add the procedural performer's slow postural drift (head and wrists) to a model trained
-    /// on it, as offline generation does; off: the network alone. (The procedural mode's
-    /// performer drifts as part of its motion either way.)
+    /// Add the procedural performer's quick postural drift (head, wrists, shoulders) to a
+    /// model trained on it, as offline generation does; off: the network alone. (The
+    /// procedural mode's performer drifts as part of its motion either way.)
     #[id = "drift"]
     pub postural_drift: BoolParam,
     /// Scales the skeleton's movement around its running mean pose (1 = as predicted).

@@ -92,6 +92,8 @@ enum StyleName {
     Expressive,
     /// Between the two.
     Default,
+    /// Expressive's quick strikes with a trunk that moves like a real pianist's.
+    Lively,
 }
 
 impl StyleName {
@@ -100,6 +102,7 @@ impl StyleName {
             StyleName::Calm => Style::calm(),
             StyleName::Expressive => Style::expressive(),
             StyleName::Default => Style::default(),
+            StyleName::Lively => Style::lively(),
         }
     }
 
@@ -109,6 +112,7 @@ impl StyleName {
             StyleName::Calm => "calm",
             StyleName::Expressive => "expressive",
             StyleName::Default => "default",
+            StyleName::Lively => "lively",
         }
     }
 }
@@ -388,6 +392,10 @@ struct TrainArgs {
     /// mean frame-to-frame step per coordinate.
     #[arg(long, default_value_t = 0.0)]
     speed_weight: f32,
+    /// Average the weights of this many last epochs into the model (0 or 1: the last
+    /// epoch's), which evens out the wander of the weights from epoch to epoch.
+    #[arg(long, default_value_t = 0)]
+    average_epochs: usize,
     /// Seed (initialization and order): the same seed gives the same model.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -895,12 +903,17 @@ fn run_train(args: TrainArgs) -> Result<()> {
     model.header.postural_drift =
         args.data.recordings.is_empty() && args.output.space() == OutputSpace::Image2d;
     model.header.description = format!(
-        "trained by `pianist train` ({} output) on {} recordings ({} frames), {} epochs ({} joints-only), seed {}, final loss {:.4}, joint MAE {:.4}",
+        "trained by `pianist train` ({} output) on {} recordings ({} frames), {} epochs ({} joints-only){}, seed {}, final loss {:.4}, joint MAE {:.4}",
         args.output.space().name(),
         recordings.len(),
         frames,
         history.len(),
         config.joint_only_epochs.min(history.len()),
+        if config.average_epochs > 1 {
+            format!(", weights averaged over the last {}", config.average_epochs)
+        } else {
+            String::new()
+        },
         config.seed,
         last.as_ref().map_or(f64::NAN, |r| r.loss),
         last.as_ref().map_or(f64::NAN, |r| r.joint_mae),
@@ -952,6 +965,7 @@ fn train_config(args: &TrainArgs) -> TrainConfig {
         learning_rate: args.learning_rate,
         spread_weight: args.spread_weight,
         speed_weight: args.speed_weight,
+        average_epochs: args.average_epochs,
         seed: args.seed,
         metric: if args.data.no_metric {
             MetricModeSetting::Off

@@ -15,10 +15,11 @@
 //! Each evaluator refuses a model with its own error ([`fast::FastError`],
 //! [`chainer_order::ChainerOrderError`]); reading burn's weights into plain buffers, which
 //! both do, fails with [`weights::WeightError`]. Model files are [`file`](mod@file), the import of the
-//! authors' Chainer weights [`chainer_import`].
+//! authors' Chainer weights [`chainer_import`], the mean of a run's last epochs [`average`].
 
 use std::sync::{Arc, Mutex, PoisonError, Weak};
 
+pub mod average;
 pub mod chainer_import;
 pub mod chainer_order;
 pub mod fast;

@@ -15,11 +15,17 @@ use crate::synthesis::procedural::{FRAME_DT_S, WRIST_HZ, WRIST_ZETA};
 use crate::synthesis::spring::Spring;
 
 /// Standard deviation (px on the authors' camera) and time constant (s) of the drift, for the
-/// head and for each wrist. The wrists' keeps them from ever freezing and moves them across
-/// the keyboard line as well as along it, as real wrists do (4 px: 5 px moved them a little
-/// further from the authors' model, 3 px left them still in 3 % of frames). The torso has
-/// none: a wander of its own, unrelated to the music, was what most set the performer apart
-/// from the authors' model (dropping the torso's 4 px raised the mean r from 0.38 to 0.42).
+/// head, for each wrist and for the shoulder girdle (neck and shoulders together, the head
+/// riding on them). The wrists' keeps them from ever freezing and moves them across the
+/// keyboard line as well as along it, as real wrists do (4 px: 5 px moved them a little
+/// further from the authors' model, 3 px left them still in 3 % of frames). The girdle's is
+/// small, quick and side to side only. A slow wander of the torso unrelated to the music was
+/// what most set an early performer apart from the authors' model (dropping a torso drift
+/// of 4 px raised the mean r from 0.38 to 0.42), but 1.2 px over 0.15 s adds little spread
+/// and moves the neck and shoulders toward the authors' model's speed (1.1 to 1.2 px a frame
+/// on the ASAP performances, the performer's 0.3 to 0.7 without it). The same wander up and
+/// down as well cost r (0.502 -> 0.496): the reference's trunk moves mostly side to side
+/// (its neck's standard deviation is 19 px in x, 6 px in y).
 ///
 /// The time constants are fitted to the authors' model's joint speed: its nose moves 2.2 px a
 /// frame on the ASAP performances, the performer's a fifth of that, and its wrists never
@@ -27,19 +33,20 @@ use crate::synthesis::spring::Spring;
 /// 0.45 s, which the wrist spring smooths) moves as much with less slow offset: on the 51
 /// ASAP performances the performer's speed ratio went from 0.83 to 0.97 at the same MAE
 /// ratio and r. Part of what it matches is the keypoint jitter of the video the authors'
-/// model learnt from, part the small quick motion of a real player's head and hands.
-pub const DRIFT: [(f32, f32); 2] = [(3.0, 0.25), (4.0, 0.08)];
+/// model learnt from, part the small quick motion of a real player's head, trunk and hands.
+pub const DRIFT: [(f32, f32); 3] = [(3.0, 0.25), (4.0, 0.08), (1.2, 0.15)];
 
-/// Share of a wrist's drift its elbow takes in [`OutputDrift`]: the forearm swings with the
-/// wrist, so its length in the image changes less than the wrist moves.
+/// Share of a wrist's drift, and of the girdle's, its elbow takes in [`OutputDrift`]: the
+/// forearm swings with the wrist and the upper arm with the shoulder, so their lengths in the
+/// image change less than either end moves.
 const ELBOW_SHARE: f32 = 0.5;
 
-/// Ornstein-Uhlenbeck drift of the head and both wrists, px; stepped with the caller's
-/// random source, so a performer's seed fixes it with everything else.
+/// Ornstein-Uhlenbeck drift of the head, both wrists and the shoulder girdle, px; stepped with
+/// the caller's random source, so a performer's seed fixes it with everything else.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PosturalDrift {
-    /// Head, left wrist, right wrist: `[x, y]` px.
-    pub offsets_px: [[f32; 2]; 3],
+    /// Head, left wrist, right wrist, girdle: `[x, y]` px.
+    pub offsets_px: [[f32; 2]; 4],
 }
 
 impl PosturalDrift {
@@ -51,13 +58,19 @@ impl PosturalDrift {
         1 + hand
     }
 
+    /// Index of the shoulder girdle's offset (neck, shoulders and the head on them).
+    pub const GIRDLE: usize = 3;
+
     /// One frame: each offset decays toward zero and takes a uniform kick scaled so its
-    /// standard deviation is [`DRIFT`]'s. Draws six numbers from `rng`, head first.
+    /// standard deviation is [`DRIFT`]'s. Draws seven numbers from `rng`, head first, the
+    /// girdle's last (side to side only).
     pub fn step(&mut self, rng: &mut ChaCha8Rng) {
         let params = [DRIFT[0], DRIFT[1], DRIFT[1]];
         for (offset, &(sigma, tau_s)) in self.offsets_px.iter_mut().zip(&params) {
             ornstein_uhlenbeck_step(offset, sigma, tau_s, rng);
         }
+        let (sigma, tau_s) = DRIFT[2];
+        ornstein_uhlenbeck_step(&mut self.offsets_px[Self::GIRDLE][..1], sigma, tau_s, rng);
     }
 }
 
@@ -74,7 +87,8 @@ pub fn ornstein_uhlenbeck_step(values: &mut [f32], sigma: f32, tau_s: f32, rng: 
 
 /// The drift a network trained on the performer gets back at generation, added to its raw
 /// normalized output frame by frame: the head's offset to the nose, each wrist's to the wrist
-/// and `ELBOW_SHARE` (half) of it to the elbow. A wrist's offset is followed by the performer's
+/// and `ELBOW_SHARE` (half) of it to the elbow, the girdle's to the neck, the shoulders and
+/// the nose and half of it to the elbows. A wrist's offset is followed by the performer's
 /// wrist spring, as the performer's wrist follows its drifting target. Seeded;
 /// [`OutputDrift::reset`] replays it, so live generation after a reset equals offline
 /// generation.
@@ -115,6 +129,15 @@ impl OutputDrift {
         };
         let offsets = self.drift.offsets_px;
         add(joint::NOSE, unit(offsets[PosturalDrift::HEAD], 1.0));
+        let girdle = offsets[PosturalDrift::GIRDLE];
+        for j in [
+            joint::NOSE,
+            joint::NECK,
+            joint::LEFT_SHOULDER,
+            joint::RIGHT_SHOULDER,
+        ] {
+            add(j, unit(girdle, 1.0));
+        }
         for (hand, [elbow, wrist]) in [
             [joint::LEFT_ELBOW, joint::LEFT_WRIST],
             [joint::RIGHT_ELBOW, joint::RIGHT_WRIST],
@@ -126,7 +149,10 @@ impl OutputDrift {
             spring.step(offsets[PosturalDrift::wrist(hand)], WRIST_HZ, WRIST_ZETA);
             let d = spring.pos;
             add(wrist, unit(d, 1.0));
-            add(elbow, unit(d, ELBOW_SHARE));
+            add(
+                elbow,
+                unit([d[0] + girdle[0], d[1] + girdle[1]], ELBOW_SHARE),
+            );
         }
     }
 
@@ -143,7 +169,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn drift_has_its_standard_deviation_and_moves_only_head_elbows_and_wrists() {
+    fn drift_has_its_standard_deviation_and_moves_the_girdle_rigidly() {
         let mut drift = OutputDrift::new(5);
         let frames = 60_000;
         let mut poses = vec![Pose::default(); frames];
@@ -154,12 +180,21 @@ mod tests {
             (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32).sqrt()
                 * ImagePlane::default().scale_px
         };
-        let [(head_px, _), (wrist_px, _)] = DRIFT;
+        let [(head_px, _), (wrist_px, _), (girdle_px, _)] = DRIFT;
         for axis in 0..2 {
-            let head = std(joint::NOSE, axis);
+            // The girdle only sways side to side.
+            let girdle_px = if axis == 0 { girdle_px } else { 0.0 };
+            // Head and girdle wander independently: their variances add at the nose.
+            let nose = std(joint::NOSE, axis);
+            let expected = head_px.hypot(girdle_px);
             assert!(
-                (0.8 * head_px..1.2 * head_px).contains(&head),
-                "head {head} px"
+                (0.8 * expected..1.2 * expected).contains(&nose),
+                "nose {nose} px"
+            );
+            let neck = std(joint::NECK, axis);
+            assert!(
+                (0.8 * girdle_px..=1.2 * girdle_px).contains(&neck),
+                "neck {neck} px"
             );
             for (wrist, elbow) in [
                 (joint::LEFT_WRIST, joint::LEFT_ELBOW),
@@ -171,13 +206,17 @@ mod tests {
                     (0.6 * wrist_px..1.1 * wrist_px).contains(&w),
                     "wrist {w} px"
                 );
+                let expected = ELBOW_SHARE * w.hypot(neck);
                 assert!(
-                    (e / w - ELBOW_SHARE).abs() < 1e-3,
-                    "elbow {e} px, wrist {w} px"
+                    (e / expected - 1.0).abs() < 0.1,
+                    "elbow {e} px, wrist {w} px, neck {neck} px"
                 );
             }
-            for j in [joint::NECK, joint::LEFT_SHOULDER, joint::RIGHT_SHOULDER] {
-                assert_eq!(std(j, axis), 0.0);
+        }
+        // The girdle moves as one: neck and shoulders keep their distances.
+        for pose in &poses {
+            for shoulder in [joint::LEFT_SHOULDER, joint::RIGHT_SHOULDER] {
+                assert_eq!(pose.joints[shoulder], pose.joints[joint::NECK]);
             }
         }
         // Quick but smooth: a wrist moves about a pixel a frame, under the 1.6 px of the

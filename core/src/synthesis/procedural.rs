@@ -52,7 +52,7 @@
 //!    frequency times [`Style::agility`], damping ratio times [`Style::damping`]) integrated
 //!    at a fixed 1/30 s step, so motion is smooth and slightly springy.
 //! 10. **Individuality.** A seed (ChaCha8) varies body proportions, where the player sits,
-//!     the gains of the style and slow postural drift of the head and wrists; the same seed
+//!     the gains of the style and a quick postural drift of head, wrists and shoulders; the same seed
 //!     and input give bit-identical output, and [`ProceduralPerformer::reset`] replays it.
 //!
 //! 11. **The 3-D body.** The trunk of the 2-D rig of rules 1-10 is lifted to the seated 3-D
@@ -514,7 +514,7 @@ impl Default for Style {
 
 impl Style {
     /// Names of the presets, as [`Style::preset`] takes them.
-    pub const PRESET_NAMES: [&'static str; 3] = ["calm", "default", "expressive"];
+    pub const PRESET_NAMES: [&'static str; 4] = ["calm", "default", "lively", "expressive"];
 
     /// A quiet, economical player: small strikes, little lean, nod and sway, soft springs.
     pub fn calm() -> Self {
@@ -545,11 +545,24 @@ impl Style {
         }
     }
 
+    /// Quick hands with a natural trunk: [`Style::expressive`]'s strikes and springs, with a
+    /// lean, nod and sway between calm's and expressive's (expressive's trunk moves 1.4 to 1.7
+    /// times as much as the authors' model's real pianists). The default model's second player.
+    pub fn lively() -> Self {
+        Style {
+            lean: 0.62,
+            nod_px: 3.5,
+            sway_px: 7.5,
+            ..Self::expressive()
+        }
+    }
+
     /// A preset by name (one of [`Style::PRESET_NAMES`]).
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "calm" => Some(Self::calm()),
             "default" => Some(Self::default()),
+            "lively" => Some(Self::lively()),
             "expressive" => Some(Self::expressive()),
             _ => None,
         }
@@ -764,7 +777,7 @@ pub struct ProceduralPerformer {
     music: MusicMeans,
     /// Running mean of onset density times velocity (1 = [`INTENSITY_ONSETS_PER_S`] loud).
     intensity: f32,
-    /// Postural drift of the head and wrists.
+    /// Postural drift of the head, wrists and shoulder girdle.
     drift: PosturalDrift,
     /// Drift of each wrist's depth, metres.
     depth_drift: [f32; 2],
@@ -1159,6 +1172,15 @@ impl ProceduralPerformer {
                     body.neutral_px[j][c] + TRUNK_OWN_GAIN[k][c] * own + music_share * follow;
             }
         }
+        let girdle = self.drift.offsets_px[PosturalDrift::GIRDLE];
+        for j in [
+            joint::NECK,
+            joint::LEFT_SHOULDER,
+            joint::RIGHT_SHOULDER,
+            joint::NOSE,
+        ] {
+            joints[j] = add(joints[j], girdle);
+        }
         let wrist_music_share = style.amplitude / Style::calm().amplitude;
         for (h, hand) in self.hands.iter_mut().enumerate() {
             let [s, e, w] = ARM_JOINTS[h];
@@ -1491,10 +1513,11 @@ mod tests {
         for (k, pitch) in [60u8, 61, 84].into_iter().enumerate() {
             let wrist = mean(k, joint3::RIGHT_WRIST);
             // Within the music's pull of the key: `WRIST_MUSIC_LIMIT_PX` per image axis,
-            // about 5 cm along the keys, up to 7 cm with the image height's share.
+            // about 5 cm along the keys, up to 7 cm with the image height's share, and the
+            // seed's drift (7.8 cm for this seed over C6).
             let off_m = wrist[0] - key_centre_x_m(pitch);
             assert!(
-                off_m.abs() < 0.075,
+                off_m.abs() < 0.085,
                 "right wrist over {pitch}: {off_m} m off"
             );
             let hand = mean(k, joint3::RIGHT_HAND);
@@ -1648,8 +1671,11 @@ mod tests {
             performer.rest_wrist_px(Hand::Left),
             performer.rest_wrist_px(Hand::Right),
         ];
-        // Playing at 1.0 s: away from rest (27.7 px from the neutral place over pitch 72).
-        assert!(dist(poses[28].joints[joint::RIGHT_WRIST], rest[1]) > 20.0);
+        // Playing at 1.0 s: away from rest (the place over pitch 72 is 27.7 px from the
+        // neutral one; the seed's seat and drift and the music's pull move the wrist by up to
+        // 15 px: 9 to 22 px from rest over seeds 1 to 15), where it is within 8 px below.
+        let away = dist(poses[28].joints[joint::RIGHT_WRIST], rest[1]);
+        assert!(away > 12.0, "{away} px from rest");
         // Silence from 1.0 s: at rest well after 1.5 s (drift only).
         for f in [110, 140, 155] {
             assert!(

@@ -20,6 +20,7 @@ use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
+use burn_store::{BurnpackStore, ModuleSnapshot};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -84,6 +85,9 @@ pub struct TrainConfig {
     /// Weight of the speed term (0 = the paper's loss): per chunk and coordinate, the L1 gap
     /// between the predicted and the target mean absolute frame-to-frame step.
     pub speed_weight: f32,
+    /// Epochs at the end whose weights are averaged into the trained model
+    /// ([`crate::network::average`]); 0 or 1: the last epoch's weights.
+    pub average_epochs: usize,
 }
 
 /// Largest chunk of truncated backpropagation accepted, in frames (a minute at 30 fps).
@@ -125,6 +129,12 @@ impl TrainConfig {
         }
         if self.epochs == 0 {
             return bad("--epochs 0: expected at least one epoch".into());
+        }
+        if self.average_epochs > self.epochs {
+            return bad(format!(
+                "--average-epochs {}: expected at most --epochs ({})",
+                self.average_epochs, self.epochs
+            ));
         }
         for (name, weight) in [
             ("--spread-weight", self.spread_weight),
@@ -172,6 +182,7 @@ impl Default for TrainConfig {
             max_steps: None,
             spread_weight: 0.0,
             speed_weight: 0.0,
+            average_epochs: 0,
         }
     }
 }
@@ -540,6 +551,15 @@ pub fn train(
             let state: CheckpointState =
                 serde_json::from_str(&text).map_err(|e| checkpoint_error(dir, e))?;
             model = PianistModel::load(&dir.join("model.safetensors"))?;
+            // The same weights with their parameter ids, which the optimizer's state is keyed
+            // by (SafeTensors keeps no ids): without them Adam's moments would start again.
+            let with_ids = dir.join(NET_WITH_IDS);
+            if with_ids.exists() {
+                model
+                    .net
+                    .load_from(&mut BurnpackStore::from_file(&with_ids))
+                    .map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+            }
             let (held, asked) = (model.header.config.output, asked_output);
             if held != asked {
                 return Err(checkpoint_error(
@@ -584,6 +604,14 @@ pub fn train(
         optimizer = optimizer
             .load(dir.join("optimizer.bpk"))
             .map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+    }
+    // The models of the epochs to average, kept beside the checkpoint so a resumed run has them.
+    let averaged_from = config.epochs - config.average_epochs.max(1) + 1;
+    let mut to_average = Vec::new();
+    if let (true, Some(dir)) = (config.average_epochs > 1, checkpoint_dir) {
+        for epoch in averaged_from..=epochs_done.min(config.epochs) {
+            to_average.push(PianistModel::load(&averaged_path(dir, epoch))?);
+        }
     }
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     // Skip the stream orders of the epochs already done, so a resumed run equals an unbroken one.
@@ -673,6 +701,12 @@ pub fn train(
         };
         history.push(record.clone());
         model.net = net.valid().to_device(&default_device());
+        if config.average_epochs > 1 && epoch + 1 >= averaged_from {
+            if let Some(dir) = checkpoint_dir {
+                model.save(&averaged_path(dir, epoch + 1))?;
+            }
+            to_average.push(model.clone());
+        }
         if let Some(dir) = checkpoint_dir {
             save_checkpoint(dir, &model, &optimizer, config, epoch + 1, &history)?;
         }
@@ -682,7 +716,18 @@ pub fn train(
         }
     }
     model.net = net.valid().to_device(&default_device());
+    if !to_average.is_empty() {
+        model = crate::network::average::average_models(&to_average)?;
+    }
     Ok((model, history))
+}
+
+/// The checkpoint's network in burn's own format, which keeps the parameter ids.
+const NET_WITH_IDS: &str = "net.bpk";
+
+/// Where a checkpoint directory keeps the model of an epoch to average.
+fn averaged_path(dir: &Path, epoch: usize) -> PathBuf {
+    dir.join(format!("epoch-{epoch}.safetensors"))
 }
 
 fn save_checkpoint(
@@ -695,6 +740,12 @@ fn save_checkpoint(
 ) -> Result<(), TrainError> {
     std::fs::create_dir_all(dir).map_err(|e| checkpoint_error(dir, e))?;
     model.save(&dir.join("model.safetensors"))?;
+    let tmp = dir.join("net.bpk.tmp");
+    model
+        .net
+        .save_into(&mut BurnpackStore::from_file(&tmp).overwrite(true))
+        .map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
+    std::fs::rename(&tmp, dir.join(NET_WITH_IDS)).map_err(|e| checkpoint_error(dir, e))?;
     let tmp = dir.join("optimizer.bpk.tmp");
     optimizer
         .save(&tmp)
@@ -1004,6 +1055,77 @@ mod tests {
                 .contains("holds a model with image2d output, not body3d"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn resumed_and_averaged_runs_equal_unbroken_ones() {
+        let recs = vec![toy_recording("a", 20, 5), toy_recording("b", 18, 6)];
+        let epochs = |n: usize, average_epochs: usize| TrainConfig {
+            epochs: n,
+            joint_only_epochs: 1,
+            average_epochs,
+            ..small_config()
+        };
+        let run = |dir: Option<&Path>, config: &TrainConfig| {
+            train(
+                None,
+                ModelConfig::default(),
+                &recs,
+                config,
+                dir,
+                &mut |_| {},
+            )
+            .unwrap()
+            .0
+        };
+        let weights = |m: &PianistModel| to_vec(m.net.out.weight.val());
+        // The last two of three epochs, by hand: the models of unaveraged runs of 2 and 3 epochs.
+        let (second, third) = (run(None, &epochs(2, 0)), run(None, &epochs(3, 0)));
+        let by_hand = crate::network::average::average_models(&[second, third.clone()]).unwrap();
+        let averaged = run(None, &epochs(3, 2));
+        assert_eq!(weights(&averaged), weights(&by_hand));
+        assert_ne!(weights(&averaged), weights(&third));
+        // Interrupted before the epochs to average and within them, then resumed: the same
+        // model (the second run's checkpoint keeps the model of epoch 2 to average).
+        let gap = |a: &PianistModel, b: &PianistModel| {
+            let (a, b) = (weights(a), weights(b));
+            a.iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max)
+        };
+        // Resumed within a stage, where Adam's moments carry over (they are keyed by the
+        // parameter ids the checkpoint's `net.bpk` keeps): the unbroken run's weights.
+        let dir = tempfile::tempdir().unwrap();
+        run(Some(dir.path()), &epochs(2, 0));
+        let resumed = run(Some(dir.path()), &epochs(3, 0));
+        assert!(gap(&resumed, &third) < 1e-5, "{}", gap(&resumed, &third));
+        for (first, kept) in [(epochs(1, 0), None), (epochs(2, 2), Some("epoch-2"))] {
+            let dir = tempfile::tempdir().unwrap();
+            run(Some(dir.path()), &first);
+            if let Some(name) = kept {
+                assert!(dir.path().join(format!("{name}.safetensors")).exists());
+            }
+            let resumed = run(Some(dir.path()), &epochs(3, 2));
+            assert!(dir.path().join("epoch-3.safetensors").exists());
+            let worst = gap(&resumed, &averaged);
+            assert!(
+                worst < 1e-5,
+                "resumed after {} epochs: {worst}",
+                first.epochs
+            );
+        }
+        // More epochs to average than epochs is a clear error.
+        let err = train(
+            None,
+            ModelConfig::default(),
+            &recs,
+            &epochs(2, 3),
+            None,
+            &mut |_| {},
+        )
+        .expect_err("--average-epochs 3 of 2");
+        assert!(err.to_string().contains("--average-epochs 3"), "{err}");
     }
 
     /// Every chunk of every recording once per epoch, in order within a stream, with a fresh

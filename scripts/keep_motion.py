@@ -1,0 +1,77 @@
+"""How much of its training data's motion a network keeps (issue 10, part 3).
+
+The training data of the default model is the procedural performer's players in turn, so the
+motion to keep is their mean: for each performance, the spread (standard deviation over time
+per coordinate, averaged over the 16) and the mean joint speed (px a frame) of each player,
+averaged over the players. The network's are measured three ways, because the 5-frame moving
+average that `pianist generate` applies to models (and never to the performer) removes quick
+motion: the network smoothed against the players raw (what `pianist compare` reports), both
+smoothed alike, and both raw. Frame-weighted over the performances.
+
+    python3 scripts/keep_motion.py NET_DIR PLAYER_DIR...
+
+Each folder as `pianist compare --save-a/--save-b` writes it (NAME.raw.json per performance,
+pixels). Needs numpy.
+"""
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+
+HALF_WIDTH = 2  # the 5-frame centred moving average of `pianist generate`
+
+
+def load(path):
+    frames = json.load(open(path))["frames"]
+    return np.array([f["joints"] for f in frames], float).reshape(len(frames), -1)
+
+
+def smooth(x):
+    """Centred moving average over the frames that exist (as core/src/smooth.rs)."""
+    c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), 0)
+    i = np.arange(len(x))
+    lo, hi = np.maximum(0, i - HALF_WIDTH), np.minimum(len(x), i + HALF_WIDTH + 1)
+    return (c[hi] - c[lo]) / (hi - lo)[:, None]
+
+
+def spread(x):
+    return x.std(0).mean()
+
+
+def speed(x):
+    return np.linalg.norm(np.diff(x, axis=0).reshape(len(x) - 1, -1, 2), axis=2).mean()
+
+
+def main(net_dir, player_dirs):
+    ways = {
+        "network smoothed, players raw": (smooth, lambda x: x),
+        "both smoothed": (smooth, smooth),
+        "both raw": (lambda x: x, lambda x: x),
+    }
+    sums = {way: np.zeros(4) for way in ways}
+    names = sorted(glob.glob(os.path.join(net_dir, "**", "*.raw.json"), recursive=True))
+    if not names:
+        sys.exit(f"{net_dir}: no NAME.raw.json files")
+    for path in names:
+        rel = os.path.relpath(path, net_dir)
+        net = load(path)
+        players = [load(os.path.join(d, rel))[: len(net)] for d in player_dirs]
+        for way, (f_net, f_player) in ways.items():
+            a = f_net(net)
+            sums[way] += len(net) * np.array([
+                spread(a),
+                speed(a),
+                np.mean([spread(f_player(p)) for p in players]),
+                np.mean([speed(f_player(p)) for p in players]),
+            ])
+    print(f"{len(names)} performances, the mean of {len(player_dirs)} players")
+    for way, t in sums.items():
+        print(f"{way:32s} spread {t[0] / t[2]:.2f}  speed {t[1] / t[3]:.2f}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        sys.exit(__doc__)
+    main(sys.argv[1], sys.argv[2:])
