@@ -140,7 +140,10 @@ mod tests {
         // Two seeds give different weights, so the mean is not either model.
         assert!(differing > 1000, "{differing}");
         // One model averages to itself.
-        assert_eq!(tensors(&average_models(&[a.clone()]).unwrap()), ta);
+        assert_eq!(
+            tensors(&average_models(std::slice::from_ref(&a)).unwrap()),
+            ta
+        );
     }
 
     #[test]
