@@ -193,8 +193,8 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// A model's output without the postural drift (a model trained on the procedural
-        /// performer adds the performer's small, seeded wander of head and wrists, which no
-        /// note explains and the network therefore cannot give).
+        /// performer adds the performer's small, seeded wander of head, shoulders and wrists,
+        /// which no note explains and the network therefore cannot give).
         #[arg(long)]
         no_drift: bool,
         /// Output coordinates.

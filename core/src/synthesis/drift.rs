@@ -1,6 +1,7 @@
-//! Postural drift: the quick, small wander of a player's head and wrists that no note explains.
+//! Postural drift: the quick, small wander of a player's head, shoulders and wrists that no note
+//! explains.
 //!
-//! The procedural performer moves its head and wrist targets by it, and a network trained on
+//! The procedural performer moves its head, shoulders and wrist targets by it, and a network trained on
 //! that performer gets it back at generation ([`OutputDrift`]): a network fitted with L1 can
 //! only give the median of what its input does not determine, which for a random wander is
 //! no wander at all, and without it the wrists stand still between notes (18 % of the frames
@@ -58,8 +59,16 @@ impl PosturalDrift {
         1 + hand
     }
 
-    /// Index of the shoulder girdle's offset (neck, shoulders and the head on them).
+    /// Index of the shoulder girdle's offset, which moves every joint of [`Self::GIRDLE_JOINTS`].
     pub const GIRDLE: usize = 3;
+
+    /// The joints the girdle's offset moves as one: neck, shoulders and the head on them.
+    pub const GIRDLE_JOINTS: [usize; 4] = [
+        joint::NECK,
+        joint::LEFT_SHOULDER,
+        joint::RIGHT_SHOULDER,
+        joint::NOSE,
+    ];
 
     /// One frame: each offset decays toward zero and takes a uniform kick scaled so its
     /// standard deviation is [`DRIFT`]'s. Draws seven numbers from `rng`, head first, the
@@ -130,12 +139,7 @@ impl OutputDrift {
         let offsets = self.drift.offsets_px;
         add(joint::NOSE, unit(offsets[PosturalDrift::HEAD], 1.0));
         let girdle = offsets[PosturalDrift::GIRDLE];
-        for j in [
-            joint::NOSE,
-            joint::NECK,
-            joint::LEFT_SHOULDER,
-            joint::RIGHT_SHOULDER,
-        ] {
+        for j in PosturalDrift::GIRDLE_JOINTS {
             add(j, unit(girdle, 1.0));
         }
         for (hand, [elbow, wrist]) in [

@@ -52,8 +52,9 @@
 //!    frequency times [`Style::agility`], damping ratio times [`Style::damping`]) integrated
 //!    at a fixed 1/30 s step, so motion is smooth and slightly springy.
 //! 10. **Individuality.** A seed (ChaCha8) varies body proportions, where the player sits,
-//!     the gains of the style and a quick postural drift of head, wrists and shoulders; the same seed
-//!     and input give bit-identical output, and [`ProceduralPerformer::reset`] replays it.
+//!     the gains of the style and a quick postural drift of head, wrists and shoulders; the
+//!     same seed and input give bit-identical output, and [`ProceduralPerformer::reset`]
+//!     replays it.
 //!
 //! 11. **The 3-D body.** The trunk of the 2-D rig of rules 1-10 is lifted to the seated 3-D
 //!     body ([`crate::body::lift`], fixed bone lengths, the authors' camera); each wrist goes
@@ -1173,12 +1174,7 @@ impl ProceduralPerformer {
             }
         }
         let girdle = self.drift.offsets_px[PosturalDrift::GIRDLE];
-        for j in [
-            joint::NECK,
-            joint::LEFT_SHOULDER,
-            joint::RIGHT_SHOULDER,
-            joint::NOSE,
-        ] {
+        for j in PosturalDrift::GIRDLE_JOINTS {
             joints[j] = add(joints[j], girdle);
         }
         let wrist_music_share = style.amplitude / Style::calm().amplitude;

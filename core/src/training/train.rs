@@ -606,9 +606,10 @@ pub fn train(
             .map_err(|e| checkpoint_error(dir, format!("{e:?}")))?;
     }
     // The models of the epochs to average, kept beside the checkpoint so a resumed run has them.
-    let averaged_from = config.epochs - config.average_epochs.max(1) + 1;
+    let averaging = config.average_epochs > 1;
+    let averaged_from = config.epochs + 1 - config.average_epochs;
     let mut to_average = Vec::new();
-    if let (true, Some(dir)) = (config.average_epochs > 1, checkpoint_dir) {
+    if let (true, Some(dir)) = (averaging, checkpoint_dir) {
         for epoch in averaged_from..=epochs_done.min(config.epochs) {
             to_average.push(PianistModel::load(&averaged_path(dir, epoch))?);
         }
@@ -701,7 +702,7 @@ pub fn train(
         };
         history.push(record.clone());
         model.net = net.valid().to_device(&default_device());
-        if config.average_epochs > 1 && epoch + 1 >= averaged_from {
+        if averaging && epoch + 1 >= averaged_from {
             if let Some(dir) = checkpoint_dir {
                 model.save(&averaged_path(dir, epoch + 1))?;
             }
@@ -829,6 +830,15 @@ mod tests {
         }
     }
 
+    /// A fresh 2-D model trained on `recs` without progress reports.
+    fn train_2d(
+        recs: &[Recording],
+        config: &TrainConfig,
+        dir: Option<&Path>,
+    ) -> Result<(PianistModel, Vec<EpochRecord>), TrainError> {
+        train(None, ModelConfig::default(), recs, config, dir, &mut |_| {})
+    }
+
     #[test]
     fn loss_goes_down_and_masks_apply() {
         let recs = vec![toy_recording("a", 24, 1), toy_recording("b", 20, 2)];
@@ -836,32 +846,17 @@ mod tests {
             epochs: 4,
             ..small_config()
         };
-        let (_, history) = train(
-            None,
-            ModelConfig::default(),
-            &recs,
-            &config,
-            None,
-            &mut |_| {},
-        )
-        .unwrap();
+        let (_, history) = train_2d(&recs, &config, None).unwrap();
         assert_eq!(history.len(), 4);
         assert!(history[3].joint_mae < history[0].joint_mae, "{history:?}");
         // Masked joints never count: a recording with every joint invalid trains on nothing.
         let mut hidden = toy_recording("c", 16, 3);
         hidden.valid = vec![[false; JOINT_COUNT]; 16];
-        let (_, h) = train(
-            None,
-            ModelConfig::default(),
-            &[hidden],
-            &TrainConfig {
-                epochs: 1,
-                ..small_config()
-            },
-            None,
-            &mut |_| {},
-        )
-        .unwrap();
+        let one_epoch = TrainConfig {
+            epochs: 1,
+            ..small_config()
+        };
+        let (_, h) = train_2d(&[hidden], &one_epoch, None).unwrap();
         assert_eq!(h[0].loss, 0.0);
     }
 
@@ -1000,17 +995,7 @@ mod tests {
     fn seeded_runs_repeat_and_resume_equals_unbroken() {
         let recs = vec![toy_recording("a", 20, 5), toy_recording("b", 18, 6)];
         let config = small_config();
-        let run = |dir: Option<&Path>, config: &TrainConfig| {
-            train(
-                None,
-                ModelConfig::default(),
-                &recs,
-                config,
-                dir,
-                &mut |_| {},
-            )
-            .unwrap()
-        };
+        let run = |dir: Option<&Path>, config: &TrainConfig| train_2d(&recs, config, dir).unwrap();
         let (m1, h1) = run(None, &config);
         let (m2, h2) = run(None, &config);
         assert_eq!(
@@ -1066,18 +1051,8 @@ mod tests {
             average_epochs,
             ..small_config()
         };
-        let run = |dir: Option<&Path>, config: &TrainConfig| {
-            train(
-                None,
-                ModelConfig::default(),
-                &recs,
-                config,
-                dir,
-                &mut |_| {},
-            )
-            .unwrap()
-            .0
-        };
+        let run =
+            |dir: Option<&Path>, config: &TrainConfig| train_2d(&recs, config, dir).unwrap().0;
         let weights = |m: &PianistModel| to_vec(m.net.out.weight.val());
         // The last two of three epochs, by hand: the models of unaveraged runs of 2 and 3 epochs.
         let (second, third) = (run(None, &epochs(2, 0)), run(None, &epochs(3, 0)));
@@ -1116,15 +1091,7 @@ mod tests {
             );
         }
         // More epochs to average than epochs is a clear error.
-        let err = train(
-            None,
-            ModelConfig::default(),
-            &recs,
-            &epochs(2, 3),
-            None,
-            &mut |_| {},
-        )
-        .expect_err("--average-epochs 3 of 2");
+        let err = train_2d(&recs, &epochs(2, 3), None).expect_err("--average-epochs 3 of 2");
         assert!(err.to_string().contains("--average-epochs 3"), "{err}");
     }
 
@@ -1213,15 +1180,7 @@ mod tests {
     #[test]
     fn the_trained_model_comes_back_on_the_inference_device() {
         let recs = vec![toy_recording("a", 16, 1)];
-        let (model, _) = train(
-            None,
-            ModelConfig::default(),
-            &recs,
-            &small_config(),
-            None,
-            &mut |_| {},
-        )
-        .unwrap();
+        let (model, _) = train_2d(&recs, &small_config(), None).unwrap();
         let device = default_device();
         let (roll, metric) = (
             vec![0.0; crate::input::window::ROLL_LEN],
@@ -1238,15 +1197,7 @@ mod tests {
 
     #[test]
     fn empty_data_is_an_error() {
-        let err = train(
-            None,
-            ModelConfig::default(),
-            &[],
-            &small_config(),
-            None,
-            &mut |_| {},
-        )
-        .unwrap_err();
+        let err = train_2d(&[], &small_config(), None).unwrap_err();
         assert!(matches!(err, TrainError::NoData(_)));
     }
 }
