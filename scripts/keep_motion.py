@@ -36,6 +36,14 @@ def smooth(x):
     return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
+def correlation(a, b):
+    """Mean Pearson r per coordinate: a fit to data it explains at r keeps about r of its
+    spread (the spread of a conditional mean is r times the data's)."""
+    n = min(len(a), len(b))
+    a, b = a[:n] - a[:n].mean(0), b[:n] - b[:n].mean(0)
+    return np.mean((a * b).sum(0) / np.sqrt((a * a).sum(0) * (b * b).sum(0) + 1e-12))
+
+
 def spread(x):
     return x.std(0).mean()
 
@@ -51,6 +59,7 @@ def main(net_dir, player_dirs):
         "both raw": (lambda x: x, lambda x: x),
     }
     sums = {way: np.zeros(4) for way in ways}
+    r_sum = 0.0
     names = sorted(glob.glob(os.path.join(net_dir, "**", "*.raw.json"), recursive=True))
     if not names:
         sys.exit(f"{net_dir}: no NAME.raw.json files")
@@ -58,6 +67,7 @@ def main(net_dir, player_dirs):
         rel = os.path.relpath(path, net_dir)
         net = load(path)
         players = [load(os.path.join(d, rel))[: len(net)] for d in player_dirs]
+        r_sum += len(net) * np.mean([correlation(smooth(net), smooth(p)) for p in players])
         for way, (f_net, f_player) in ways.items():
             a = f_net(net)
             sums[way] += len(net) * np.array([
@@ -69,6 +79,8 @@ def main(net_dir, player_dirs):
     print(f"{len(names)} performances, the mean of {len(player_dirs)} players")
     for way, t in sums.items():
         print(f"{way:32s} spread {t[0] / t[2]:.2f}  speed {t[1] / t[3]:.2f}")
+    frames = sum(len(load(p)) for p in names)
+    print(f"{'r with the players, smoothed':32s} {r_sum / frames:.2f}")
 
 
 if __name__ == "__main__":

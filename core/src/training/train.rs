@@ -261,6 +261,66 @@ struct CheckpointState {
     config: TrainConfig,
     epochs_done: usize,
     history: Vec<EpochRecord>,
+    /// [`data_fingerprint`] of the recordings trained on; absent in checkpoints written
+    /// before it was kept, which resume unchecked.
+    #[serde(default)]
+    data_fingerprint: Option<u32>,
+}
+
+/// A CRC-32 of the recordings a run trains on (names, frame counts, target poses, masks,
+/// bodies), kept in the checkpoint: a resume on other data (another performer, other pieces,
+/// other players) would silently continue one run's weights on another's data and match
+/// neither, so it is refused.
+fn data_fingerprint(recordings: &[Recording]) -> u32 {
+    let mut crc = crc32fast::Hasher::new();
+    crc.update(&(recordings.len() as u64).to_le_bytes());
+    for r in recordings {
+        crc.update(&(r.name.len() as u64).to_le_bytes());
+        crc.update(r.name.as_bytes());
+        crc.update(&(r.frames.len() as u64).to_le_bytes());
+        for pose in &r.poses {
+            for v in pose.joints.as_flattened() {
+                crc.update(&v.to_le_bytes());
+            }
+        }
+        for valid in &r.valid {
+            crc.update(&valid.map(u8::from));
+        }
+        crc.update(&(r.bodies.len() as u64).to_le_bytes());
+        for body in &r.bodies {
+            for v in body.joints_m.as_flattened() {
+                crc.update(&v.to_le_bytes());
+            }
+        }
+    }
+    crc.finalize()
+}
+
+/// The settings a checkpoint was made with that differ from the asked ones, by option name:
+/// every one but those a resumed run may change (the epoch count, the epochs averaged at the
+/// end, the step limit of tests).
+fn changed_settings(held: &TrainConfig, asked: &TrainConfig) -> Vec<String> {
+    let comparable = |c: &TrainConfig| TrainConfig {
+        epochs: 0,
+        average_epochs: 0,
+        max_steps: None,
+        ..c.clone()
+    };
+    let (held, asked) = (
+        serde_json::to_value(comparable(held)).unwrap_or_default(),
+        serde_json::to_value(comparable(asked)).unwrap_or_default(),
+    );
+    let (Some(held), Some(asked)) = (held.as_object(), asked.as_object()) else {
+        return Vec::new();
+    };
+    asked
+        .iter()
+        .filter(|(key, value)| held.get(*key) != Some(*value))
+        .map(|(key, value)| {
+            let then = held.get(key).map_or("unset".to_owned(), |v| v.to_string());
+            format!("{key} {then} then, {value} now")
+        })
+        .collect()
 }
 
 /// One chunk slot of one stream: frames `start..start + len` of a recording.
@@ -539,6 +599,7 @@ pub fn train(
         ));
     }
     let device = training_device().autodiff();
+    let fingerprint = data_fingerprint(recordings);
     let mut history = Vec::new();
     let mut epochs_done = 0;
     let asked_output = model_config.output;
@@ -550,6 +611,27 @@ pub fn train(
                 .map_err(|e| checkpoint_error(dir, e))?;
             let state: CheckpointState =
                 serde_json::from_str(&text).map_err(|e| checkpoint_error(dir, e))?;
+            let changed = changed_settings(&state.config, config);
+            if !changed.is_empty() {
+                return Err(checkpoint_error(
+                    dir,
+                    format!(
+                        "was made with other settings ({}); resume with the same ones or use \
+                         another checkpoint directory",
+                        changed.join(", ")
+                    ),
+                ));
+            }
+            if state
+                .data_fingerprint
+                .is_some_and(|held| held != fingerprint)
+            {
+                return Err(checkpoint_error(
+                    dir,
+                    "was made on other training data (other pieces, players, hands or \
+                     performer); resume with the same data or use another checkpoint directory",
+                ));
+            }
             model = PianistModel::load(&dir.join("model.safetensors"))?;
             // The same weights with their parameter ids, which the optimizer's state is keyed
             // by (SafeTensors keeps no ids): without them Adam's moments would start again.
@@ -709,7 +791,15 @@ pub fn train(
             to_average.push(model.clone());
         }
         if let Some(dir) = checkpoint_dir {
-            save_checkpoint(dir, &model, &optimizer, config, epoch + 1, &history)?;
+            save_checkpoint(
+                dir,
+                &model,
+                &optimizer,
+                config,
+                fingerprint,
+                epoch + 1,
+                &history,
+            )?;
         }
         progress(&TrainEvent::Epoch(record));
         if config.max_steps.is_some_and(|m| steps_total >= m) {
@@ -736,6 +826,7 @@ fn save_checkpoint(
     model: &PianistModel,
     optimizer: &burn::optim::ModuleOptimizer,
     config: &TrainConfig,
+    data_fingerprint: u32,
     epochs_done: usize,
     history: &[EpochRecord],
 ) -> Result<(), TrainError> {
@@ -756,6 +847,7 @@ fn save_checkpoint(
         config: config.clone(),
         epochs_done,
         history: history.to_vec(),
+        data_fingerprint: Some(data_fingerprint),
     };
     let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint_error(dir, e))?;
     crate::io::atomic::write_atomically(&dir.join("state.json"), |w| w.write_all(json.as_bytes()))
@@ -1040,6 +1132,26 @@ mod tests {
                 .contains("holds a model with image2d output, not body3d"),
             "{err}"
         );
+        // Other settings, or other data, would continue one run on another's: refused.
+        let other_speed = TrainConfig {
+            speed_weight: 3.0,
+            ..config.clone()
+        };
+        let err = train_2d(&recs, &other_speed, Some(dir.path())).expect_err("other settings");
+        assert!(
+            err.to_string().contains("speed_weight 0.0 then, 3.0 now"),
+            "{err}"
+        );
+        let other_data = vec![toy_recording("a", 20, 5), toy_recording("b", 18, 7)];
+        let err = train_2d(&other_data, &config, Some(dir.path())).expect_err("other data");
+        assert!(err.to_string().contains("other training data"), "{err}");
+        // More epochs on the same data and settings is what resuming is for.
+        let more = TrainConfig {
+            epochs: config.epochs + 1,
+            ..config.clone()
+        };
+        let (_, h4) = train_2d(&recs, &more, Some(dir.path())).unwrap();
+        assert_eq!(h4.len(), config.epochs + 1);
     }
 
     #[test]
