@@ -357,6 +357,26 @@ fn train_a_few_steps_checkpoints_resumes_and_evaluates() {
     pianist_ok(&resume);
     let csv = std::fs::read_to_string(model.with_extension("loss.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "two epochs after resuming: {csv}");
+    // Resuming with another loss would mix two runs: refused, naming the setting, and the
+    // model written before stays as it was.
+    let written = std::fs::read(&model).unwrap();
+    let mut other: Vec<&str> = args.to_vec();
+    other.extend([
+        "--speed-weight",
+        "2",
+        "--checkpoint-dir",
+        s(&ckpt),
+        "--out",
+        s(&model),
+    ]);
+    let refused = pianist(&other);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("speed_weight 0.0 then, 2.0 now"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(&model).unwrap(), written);
     let out = pianist_ok(&[
         "eval",
         "--model",
