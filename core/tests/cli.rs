@@ -373,7 +373,7 @@ fn train_a_few_steps_checkpoints_resumes_and_evaluates() {
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(!refused.status.success(), "{stderr}");
     assert!(
-        stderr.contains("speed_weight 0.0 then, 2.0 now"),
+        stderr.contains("--speed-weight 0.0 then, 2.0 now"),
         "{stderr}"
     );
     assert_eq!(std::fs::read(&model).unwrap(), written);

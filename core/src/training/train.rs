@@ -296,7 +296,8 @@ fn data_fingerprint(recordings: &[Recording]) -> u32 {
     crc.finalize()
 }
 
-/// The settings a checkpoint was made with that differ from the asked ones, by option name:
+/// The settings a checkpoint was made with that differ from the asked ones, named as options
+/// (`--speed-weight 0.0 then, 3.0 now`):
 /// every one but those a resumed run may change (the epoch count, the epochs averaged at the
 /// end, the step limit of tests).
 fn changed_settings(held: &TrainConfig, asked: &TrainConfig) -> Vec<String> {
@@ -318,7 +319,7 @@ fn changed_settings(held: &TrainConfig, asked: &TrainConfig) -> Vec<String> {
         .filter(|(key, value)| held.get(*key) != Some(*value))
         .map(|(key, value)| {
             let then = held.get(key).map_or("unset".to_owned(), |v| v.to_string());
-            format!("{key} {then} then, {value} now")
+            format!("--{} {then} then, {value} now", key.replace('_', "-"))
         })
         .collect()
 }
@@ -1139,7 +1140,7 @@ mod tests {
         };
         let err = train_2d(&recs, &other_speed, Some(dir.path())).expect_err("other settings");
         assert!(
-            err.to_string().contains("speed_weight 0.0 then, 3.0 now"),
+            err.to_string().contains("--speed-weight 0.0 then, 3.0 now"),
             "{err}"
         );
         let other_data = vec![toy_recording("a", 20, 5), toy_recording("b", 18, 7)];
