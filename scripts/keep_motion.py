@@ -59,7 +59,7 @@ def main(net_dir, player_dirs):
         "both raw": (lambda x: x, lambda x: x),
     }
     sums = {way: np.zeros(4) for way in ways}
-    r_sum = 0.0
+    r_sum, frames = 0.0, 0
     names = sorted(glob.glob(os.path.join(net_dir, "**", "*.raw.json"), recursive=True))
     if not names:
         sys.exit(f"{net_dir}: no NAME.raw.json files")
@@ -67,7 +67,9 @@ def main(net_dir, player_dirs):
         rel = os.path.relpath(path, net_dir)
         net = load(path)
         players = [load(os.path.join(d, rel))[: len(net)] for d in player_dirs]
-        r_sum += len(net) * np.mean([correlation(smooth(net), smooth(p)) for p in players])
+        net_smoothed = smooth(net)
+        r_sum += len(net) * np.mean([correlation(net_smoothed, smooth(p)) for p in players])
+        frames += len(net)
         for way, (f_net, f_player) in ways.items():
             a = f_net(net)
             sums[way] += len(net) * np.array([
@@ -79,7 +81,6 @@ def main(net_dir, player_dirs):
     print(f"{len(names)} performances, the mean of {len(player_dirs)} players")
     for way, t in sums.items():
         print(f"{way:32s} spread {t[0] / t[2]:.2f}  speed {t[1] / t[3]:.2f}")
-    frames = sum(len(load(p)) for p in names)
     print(f"{'r with the players, smoothed':32s} {r_sum / frames:.2f}")
 
 
