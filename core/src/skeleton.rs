@@ -108,7 +108,7 @@ pub enum CoordFrame {
     /// centroid at the origin, x and y variances summing to 1), or for a model trained on the
     /// procedural performer one normalization over its corpus. One unit is the generating
     /// model's [`ImagePlane::scale_px`] pixels, which differs between models (the embedded
-    /// default's 120.87, the authors' 85.51): two models' normalized poses are not in the same
+    /// default's 120.33, the authors' 85.51): two models' normalized poses are not in the same
     /// units until each goes through its own plane.
     Normalized,
     /// Pixels on the image plane (x right, y down).

@@ -9,7 +9,7 @@
 //! header, the performer's camera, a motion file's `image_plane`), then every position is
 //! divided by the reference's `scale_px` (85.5141 for the authors' model, from their
 //! `scale_factor.txt`). Per-piece normalized coordinates are never compared directly: the
-//! embedded default model's image plane (scale 120.87 px) differs from the authors'
+//! embedded default model's image plane (scale 120.33 px) differs from the authors'
 //! (85.51 px), so two models' normalized outputs are not in the same units. The still-wrist
 //! threshold is in pixels.
 //!
