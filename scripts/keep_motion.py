@@ -10,6 +10,11 @@ smoothed alike, and both raw. Frame-weighted over the performances.
 
     python3 scripts/keep_motion.py NET_DIR PLAYER_DIR...
 
+The players must be the training data's: the embedded default was trained with `--hands
+pitch`, so play one-track MIDI (`compose_midi ... --one-track`), where the performer splits
+the hands by pitch; on the composer's two-track files it gives each track a hand, other
+players than those the network learnt from.
+
 Each folder as `pianist compare --save-a/--save-b` writes it (NAME.raw.json per performance,
 pixels). Needs numpy.
 """
