@@ -58,10 +58,11 @@ def speed(x):
 
 
 def main(net_dir, player_dirs):
+    # Which form of the network's and of the players' motion each way compares.
     ways = {
-        "network smoothed, players raw": (smooth, lambda x: x),
-        "both smoothed": (smooth, smooth),
-        "both raw": (lambda x: x, lambda x: x),
+        "network smoothed, players raw": ("smoothed", "raw"),
+        "both smoothed": ("smoothed", "smoothed"),
+        "both raw": ("raw", "raw"),
     }
     sums = {way: np.zeros(4) for way in ways}
     r_sum, frames = 0.0, 0
@@ -70,18 +71,21 @@ def main(net_dir, player_dirs):
         sys.exit(f"{net_dir}: no NAME.raw.json files")
     for path in names:
         rel = os.path.relpath(path, net_dir)
-        net = load(path)
-        players = [load(os.path.join(d, rel))[: len(net)] for d in player_dirs]
-        net_smoothed = smooth(net)
-        r_sum += len(net) * np.mean([correlation(net_smoothed, smooth(p)) for p in players])
-        frames += len(net)
-        for way, (f_net, f_player) in ways.items():
-            a = f_net(net)
-            sums[way] += len(net) * np.array([
+        raw = load(path)
+        net = {"raw": raw, "smoothed": smooth(raw)}
+        players = []
+        for d in player_dirs:
+            p = load(os.path.join(d, rel))[: len(raw)]
+            players.append({"raw": p, "smoothed": smooth(p)})
+        r_sum += len(raw) * np.mean([correlation(net["smoothed"], p["smoothed"]) for p in players])
+        frames += len(raw)
+        for way, (net_form, player_form) in ways.items():
+            a = net[net_form]
+            sums[way] += len(raw) * np.array([
                 spread(a),
                 speed(a),
-                np.mean([spread(f_player(p)) for p in players]),
-                np.mean([speed(f_player(p)) for p in players]),
+                np.mean([spread(p[player_form]) for p in players]),
+                np.mean([speed(p[player_form]) for p in players]),
             ])
     print(f"{len(names)} performances, the mean of {len(player_dirs)} players")
     for way, t in sums.items():
